@@ -1,0 +1,1 @@
+"""The autopilot side: control laws (pure numpy), formation, avoidance, and the MAVLink process around them."""

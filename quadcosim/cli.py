@@ -1,0 +1,57 @@
+"""The one command-line entry point, ``quadcosim``.
+
+Each subcommand lives in the module that does the job; this file only routes. A subcommand
+module exposes ``configure(parser)`` (adds its arguments) and ``main(args) -> int``. Modules are
+imported only when their subcommand runs, so ``quadcosim --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+#: subcommand -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "fmu": ("quadcosim.fmu.cli", "build, inspect and check the Quadrotor.fmu plant"),
+    "gateway": ("quadcosim.gateway.cli", "run simulated vehicles (MAVLink HIL simulator side)"),
+    "run": ("quadcosim.run_cli", "fly a scenario end to end and write its results folder"),
+    "validate": ("quadcosim.validate_cli", "check a scenario file without flying"),
+    "report": ("quadcosim.report_cli", "re-draw or compare finished runs"),
+    "train-anfis": ("quadcosim.controller.training_cli", "train the ANFIS attitude controller"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="quadcosim", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_module, help_text) in SUBCOMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    # Parse only the global options and the command name; the command's own parser takes the rest.
+    known, rest = parser.parse_known_args(argv)
+    if known.command is None:
+        parser.print_help()
+        return 2
+    module_name, help_text = SUBCOMMANDS[known.command]
+    module = importlib.import_module(module_name)
+    sub_parser = argparse.ArgumentParser(prog=f"quadcosim {known.command}", description=help_text)
+    module.configure(sub_parser)
+    args = sub_parser.parse_args(rest)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(known.verbose, 2),
+        format="%(asctime)s %(name)s %(levelname)s: %(message)s",
+    )
+    return int(module.main(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Scenario and vehicle definitions (TOML data files)."""
