@@ -1,0 +1,86 @@
+"""The run's network ports, as fixed by the project's DESIGN conventions.
+
+Every port moves by the run's ``offset`` so that parallel runs on one machine never collide.
+
+============================  =====================================  ==========
+link                          port                                   protocol
+============================  =====================================  ==========
+HIL, vehicle i (gateway)      4560 + i + offset  (gateway listens)   TCP
+ground stations               14550 + offset  (GCS listens)          UDP
+vehicle i → ground stations   from 18570 + i + offset                UDP
+offboard API, vehicle i < 10  from 14580 + i + offset → 14540 + i    UDP
+============================  =====================================  ==========
+"""
+
+from __future__ import annotations
+
+import random
+import socket
+
+HIL_BASE = 4560
+GCS_PORT = 14550
+GCS_LOCAL_BASE = 18570
+OFFBOARD_LOCAL_BASE = 14580
+OFFBOARD_REMOTE_BASE = 14540
+OFFBOARD_PX4_COUNT = 10
+
+
+def hil_port(instance: int, offset: int = 0) -> int:
+    """TCP port of vehicle ``instance``'s HIL link (the gateway is the server)."""
+    return HIL_BASE + instance + offset
+
+
+def gcs_port(offset: int = 0) -> int:
+    """UDP port where ground stations listen."""
+    return GCS_PORT + offset
+
+
+def gcs_local_port(instance: int, offset: int = 0) -> int:
+    """UDP port vehicle ``instance`` sends to ground stations from."""
+    return GCS_LOCAL_BASE + instance + offset
+
+
+def offboard_ports(instance: int, offset: int = 0, extra_base: int = 24540) -> tuple[int, int]:
+    """(local, remote) UDP ports of the offboard API link of vehicle ``instance``.
+
+    The first ten vehicles follow PX4 (local 14580 + i, remote 14540 + i); beyond ten both
+    come from ``extra_base`` (local ``extra_base + 40 + i``, remote ``extra_base + i``).
+    """
+    if instance < OFFBOARD_PX4_COUNT:
+        return OFFBOARD_LOCAL_BASE + instance + offset, OFFBOARD_REMOTE_BASE + instance + offset
+    return extra_base + 40 + instance + offset, extra_base + instance + offset
+
+
+def run_ports(n_vehicles: int, offset: int = 0) -> list[tuple[str, int]]:
+    """Every (protocol, port) a run of ``n_vehicles`` binds or sends to."""
+    ports = [("udp", gcs_port(offset))]
+    for i in range(n_vehicles):
+        ports.append(("tcp", hil_port(i, offset)))
+        ports.append(("udp", gcs_local_port(i, offset)))
+        ports.extend(("udp", p) for p in offboard_ports(i, offset))
+    return ports
+
+
+def _is_free(kind: str, port: int, host: str) -> bool:
+    sock_type = socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM
+    with socket.socket(socket.AF_INET, sock_type) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_offset(n_vehicles: int, host: str = "127.0.0.1", rng: random.Random | None = None, tries: int = 200) -> int:
+    """An offset (multiple of 1000 is not required) under which all ports of the run are free now.
+
+    Offsets are drawn at random from [1000, 40000) so that concurrent callers rarely pick the
+    same one; the check binds each port briefly.
+    """
+    rng = rng or random.Random()
+    top = 65535 - max(p for _, p in run_ports(n_vehicles)) - 1
+    for _ in range(tries):
+        offset = rng.randrange(1000, min(40000, top))
+        if all(_is_free(kind, port, host) for kind, port in run_ports(n_vehicles, offset)):
+            return offset
+    raise RuntimeError(f"no free port offset found for {n_vehicles} vehicles after {tries} tries")
