@@ -1,0 +1,18 @@
+"""The ground-station face of a vehicle: MAVLink protocols spoken to QGroundControl, MAVProxy, MAVSDK.
+
+Pieces, one job each:
+
+- :mod:`.vehicle_api` — the boundary to the controller process (``VehicleSnapshot`` in,
+  ``VehicleCommands`` out);
+- :mod:`.px4_modes` — PX4's custom-mode encoding of flight modes in ``HEARTBEAT``;
+- :mod:`.geodesy` — flat-earth conversion between local NED and WGS-84 about the origin;
+- :mod:`.battery` — the energy model behind ``BATTERY_STATUS``;
+- :mod:`.telemetry_streams` — telemetry messages built from a snapshot, and their schedule;
+- :mod:`.commands` — ``COMMAND_LONG`` / ``COMMAND_INT`` handling;
+- :mod:`.params` — the parameter table and the ``PARAM_*`` protocol;
+- :mod:`.mission` — the mission protocol (upload, download, clear, current, reached);
+- :mod:`.offboard` — offboard set-points, manual control and their loss-of-stream failsafes;
+- :mod:`.signing` — MAVLink 2 message signing.
+
+:class:`quadcosim.controller.groundlink.GroundLink` ties them to the UDP sockets.
+"""

@@ -1,0 +1,199 @@
+"""``COMMAND_LONG`` / ``COMMAND_INT`` handling: every command gets an :class:`Outcome`.
+
+Commands understood (``MAV_CMD`` ids of the common dialect; formation commands use the
+dialect's user-defined ids ``MAV_CMD_USER_1..3``, which need no position fields):
+
+=====================================  ================================================
+command                                parameters
+=====================================  ================================================
+COMPONENT_ARM_DISARM (400)             p1 1 arm / 0 disarm; p2 21196 force
+NAV_TAKEOFF (22)                       p7 altitude AMSL [m] (COMMAND_INT: z in its frame);
+                                       NaN → ``MIS_TAKEOFF_ALT`` above home
+NAV_LAND (21), NAV_RETURN_TO_LAUNCH    —
+DO_SET_MODE (176)                      p1 base mode with CUSTOM_MODE_ENABLED, p2 PX4 main
+                                       mode, p3 PX4 sub mode (see px4_modes)
+MISSION_START (300)                    p1 first item (optional)
+DO_SET_MISSION_CURRENT (224)           p1 item index
+SET_MESSAGE_INTERVAL (511)             p1 message id, p2 interval [µs] (−1 off, 0 default)
+GET_MESSAGE_INTERVAL (510)             p1 message id → MESSAGE_INTERVAL
+REQUEST_MESSAGE (512)                  p1 message id → that message once
+REQUEST_AUTOPILOT_CAPABILITIES (520)   → AUTOPILOT_VERSION
+GET_HOME_POSITION (410)                → HOME_POSITION
+USER_1 (31010) formation start         —
+USER_2 (31011) formation stop          —
+USER_3 (31012) formation shape         p1 shape (0 triangle, 1 line), p2 spacing [m] (NaN keep)
+=====================================  ================================================
+
+Anything else is answered ``MAV_RESULT_UNSUPPORTED``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .px4_modes import AutoSubMode, MainMode
+from .vehicle_api import Outcome, VehicleCommands
+
+CMD_FORMATION_START = mavlink.MAV_CMD_USER_1
+CMD_FORMATION_STOP = mavlink.MAV_CMD_USER_2
+CMD_FORMATION_SHAPE = mavlink.MAV_CMD_USER_3
+FORMATION_SHAPES = {0: "triangle", 1: "line"}
+FORCE_MAGIC = 21196
+
+
+@dataclass(frozen=True, slots=True)
+class CommandRequest:
+    """A command from either message, normalised.
+
+    Attributes
+    ----------
+    command : MAV_CMD id
+    params : p1..p7 as floats (COMMAND_INT's x, y scaled from degE7 to degrees for global frames)
+    frame : MAV_FRAME of COMMAND_INT, None for COMMAND_LONG
+    """
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    frame: int | None = None
+
+    @classmethod
+    def from_message(cls, msg: Any) -> "CommandRequest":
+        if msg.get_type() == "COMMAND_INT":
+            scale = 1e-7 if msg.frame in (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                          mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT) else 1.0
+            return cls(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4,
+                                     msg.x * scale, msg.y * scale, msg.z), msg.frame)
+        return cls(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4,
+                                 msg.param5, msg.param6, msg.param7))
+
+
+class LinkServices(Protocol):
+    """What command handling needs from the link itself."""
+
+    def home_altitude(self) -> float:
+        """Home altitude AMSL [m]."""
+        ...
+
+    def takeoff_altitude(self) -> float:
+        """Default take-off altitude above home [m] (``MIS_TAKEOFF_ALT``)."""
+        ...
+
+    def offboard_stream_ok(self) -> bool:
+        """A set-point stream is present (needed to enter OFFBOARD)."""
+        ...
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> Outcome:
+        ...
+
+    def send_message_interval(self, msg_id: int) -> Outcome:
+        ...
+
+    def request_message(self, msg_id: int, param2: float) -> Outcome:
+        ...
+
+
+def _flag(value: float, name: str) -> bool:
+    if value not in (0.0, 1.0):
+        raise ValueError(f"{name} must be 0 or 1, got {value}")
+    return value == 1.0
+
+
+def _index(value: float, name: str) -> int:
+    if not math.isfinite(value) or value < 0 or value != int(value):
+        raise ValueError(f"{name} must be a whole number >= 0, got {value}")
+    return int(value)
+
+
+def _arm(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    arm = _flag(req.params[0], "arm (param1)")
+    force = req.params[1] == FORCE_MAGIC
+    return v.arm(force) if arm else v.disarm(force)
+
+
+def _takeoff(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    alt = req.params[6]
+    if not math.isfinite(alt):
+        return v.takeoff(link.takeoff_altitude())
+    relative_frames = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    above_home = alt if req.frame in relative_frames else alt - link.home_altitude()
+    if above_home < 0.5:
+        return Outcome.denied(f"takeoff altitude {above_home:.1f} m above home: need >= 0.5 m "
+                              "(param7 is AMSL; NaN uses MIS_TAKEOFF_ALT)")
+    return v.takeoff(above_home)
+
+
+def _set_mode(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    base, main, sub = req.params[0], req.params[1], req.params[2]
+    if not math.isfinite(base) or not int(base) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return Outcome.denied("set mode: set base mode flag CUSTOM_MODE_ENABLED (1) and a PX4 main/sub mode")
+    main_i = _index(main, "main mode (param2)")
+    sub_i = _index(sub, "sub mode (param3)") if math.isfinite(sub) else 0
+    if main_i not in MainMode.__members__.values():
+        return Outcome.denied(f"set mode: unknown PX4 main mode {main_i}")
+    if main_i == MainMode.AUTO and sub_i not in AutoSubMode.__members__.values():
+        return Outcome.denied(f"set mode: unknown PX4 AUTO sub mode {sub_i}")
+    if main_i == MainMode.OFFBOARD and not link.offboard_stream_ok():
+        return Outcome.temporarily_rejected("offboard: no set-point stream; send set-points first")
+    return v.set_mode(main_i, sub_i)
+
+
+def _mission_start(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    first = req.params[0]
+    if math.isfinite(first) and first > 0:
+        outcome = v.mission_set_current(_index(first, "first item (param1)"))
+        if not outcome.accepted:
+            return outcome
+    return v.set_mode(MainMode.AUTO, AutoSubMode.MISSION)
+
+
+def _shape(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    shape = _index(req.params[0], "formation shape (param1)")
+    if shape not in FORMATION_SHAPES:
+        return Outcome.denied(f"formation shape {shape} unknown: 0 triangle, 1 line")
+    spacing = req.params[1]
+    if math.isfinite(spacing) and spacing <= 0:
+        return Outcome.denied(f"formation spacing {spacing} m: must be > 0 (NaN keeps it)")
+    return v.formation_shape(shape, spacing if math.isfinite(spacing) else math.nan)
+
+
+def _msg_id(value: float) -> int:
+    return _index(value, "message id (param1)")
+
+
+Handler = Callable[[CommandRequest, VehicleCommands, LinkServices], Outcome]
+
+HANDLERS: dict[int, Handler] = {
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: _arm,
+    mavlink.MAV_CMD_NAV_TAKEOFF: _takeoff,
+    mavlink.MAV_CMD_NAV_LAND: lambda r, v, link: v.land(),
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda r, v, link: v.return_to_launch(),
+    mavlink.MAV_CMD_DO_SET_MODE: _set_mode,
+    mavlink.MAV_CMD_MISSION_START: _mission_start,
+    mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: lambda r, v, link: v.mission_set_current(_index(r.params[0], "item (param1)")),
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: lambda r, v, link: link.set_message_interval(_msg_id(r.params[0]), r.params[1]),
+    mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: lambda r, v, link: link.send_message_interval(_msg_id(r.params[0])),
+    mavlink.MAV_CMD_REQUEST_MESSAGE: lambda r, v, link: link.request_message(_msg_id(r.params[0]), r.params[1]),
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        lambda r, v, link: link.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0.0),
+    mavlink.MAV_CMD_GET_HOME_POSITION:
+        lambda r, v, link: link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0.0),
+    CMD_FORMATION_START: lambda r, v, link: v.formation_start(),
+    CMD_FORMATION_STOP: lambda r, v, link: v.formation_stop(),
+    CMD_FORMATION_SHAPE: _shape,
+}
+
+
+def dispatch(req: CommandRequest, vehicle: VehicleCommands, link: LinkServices) -> Outcome:
+    """Run one command; invalid parameters become DENIED with the reason, never an exception."""
+    handler = HANDLERS.get(req.command)
+    if handler is None:
+        return Outcome.unsupported(f"command {req.command} is not supported")
+    try:
+        return handler(req, vehicle, link)
+    except ValueError as exc:
+        return Outcome.denied(f"command {req.command}: {exc}")

@@ -1,0 +1,468 @@
+"""The team's planner: leader path, formation, stationary-obstacle bypass and moving-obstacle evasion.
+
+The runner calls :meth:`TeamPlanner.update` every control step with the team's states and the
+latest position report of each moving obstacle; it returns one :class:`PositionReference` per
+team vehicle, in scenario order, for the per-vehicle outer loops. The planner is deterministic:
+the same sequence of calls gives the same references and events.
+
+Modes (``TeamPlanner.mode``):
+
+``formation``
+    Cruise shape (triangle/custom rigid offsets, or line). Followers first join their slots
+    from their start positions (a polar blend about the leader over ``formation.join_time``).
+``line``
+    A stationary obstacle was detected in the leader's safety zone and conflicts with the
+    team's corridor: followers blend into single file, ``line_spacing`` apart along the path.
+``bypass``
+    The leader is on the detour around the obstacle (see :mod:`.avoidance`); followers trail it.
+``resume``
+    Every follower has passed the detour: the team blends back into its cruise shape.
+
+Moving obstacles are handled in any mode by a lateral offset of the whole team (see
+:func:`.avoidance.evasion_offset`); ``TeamPlanner.evading`` tells whether one is active.
+
+Yaw references are each vehicle's start yaw (the paper holds ψ constant).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .avoidance import (
+    Bypass,
+    ObstacleTrack,
+    OffsetFilter,
+    bypass_primitives,
+    choose_side,
+    circumscribed_circle,
+    distance_to_rectangle,
+    evasion_offset,
+)
+from .formation import Blend, Heading, RefFn, line_lags, rigid_slot, smoothstep5, trail_slot, transition_time
+from .path import Line, PathReference, SpeedProfile, leader_path, right_normal
+from .types import PositionReference, VehicleState
+
+log = logging.getLogger(__name__)
+
+MODES = ("formation", "line", "bypass", "resume")
+
+
+@dataclass(frozen=True)
+class PlannerEvent:
+    """Something the planner decided: time [s], kind, and a human-readable detail."""
+
+    t: float
+    kind: str
+    detail: str
+
+
+#: Fraction of its cruise speed the leader flies at while the team re-forms after a bypass.
+RESUME_SPEED_FACTOR = 0.5
+
+
+@dataclass
+class _ActiveBypass:
+    name: str
+    bypass: Bypass | None
+    center: tuple[float, float]
+    keep_out: float  # R = R_c + δ_d [m]
+    s_entry: float  # arc length where the leader leaves the straight path [m]
+    s_arc_end: float  # arc length where the leader leaves the circle of radius R [m]
+    s_exit: float  # arc length past which a trailing follower is back on the path [m]
+    next_check: float = -math.inf
+
+
+class TeamPlanner:
+    """Team-level references for a :class:`quadcosim.scenario.Scenario`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario (team, formation, path, obstacles, avoidance settings).
+
+    Attributes
+    ----------
+    mode : str
+        One of ``formation``, ``line``, ``bypass``, ``resume``.
+    events : list of PlannerEvent
+        Everything decided so far, in time order.
+    path : PathReference
+        The leader's current reference path (replanned for a bypass).
+    """
+
+    def __init__(self, scenario: object) -> None:
+        sc = scenario
+        self.scenario = sc
+        self.team = tuple(sc.team)  # type: ignore[attr-defined]
+        self.leader = sc.leader_index  # type: ignore[attr-defined]
+        self.followers = list(sc.follower_indices)  # type: ignore[attr-defined]
+        self.form = sc.formation  # type: ignore[attr-defined]
+        self.avoid = sc.avoidance  # type: ignore[attr-defined]
+        self.limit = float(sc.path.velocity_limit)  # type: ignore[attr-defined]
+        self.path: PathReference = leader_path(sc)
+        self._cruise_speed = self.path.profile.cruise
+        self.mode = "formation"
+        self.events: list[PlannerEvent] = []
+        self.obstacles = list(sc.obstacles)  # type: ignore[attr-defined]
+        self._detected: set[str] = set()
+        self._bypass: _ActiveBypass | None = None
+        self._resume_end = math.inf
+        tangent0 = self.path(0.0).tangent
+        self._heading = Heading(math.atan2(tangent0[1], tangent0[0]))
+        self._offsets = [np.asarray(o, dtype=float) for o in self.form.offsets]
+        self._lags = line_lags(len(self.followers), self.form.line_spacing)
+        self._cruise_line = self.form.shape == "line"
+        self.tracks: dict[str, ObstacleTrack] = {}
+        self._offset = OffsetFilter(self.avoid.offset_rate)
+        self._target_offset = 0.0
+        self._t_prev: float | None = None
+        self._yaw = [float(v.yaw) for v in self.team]
+
+        z_form = -self.form.altitude
+        self._z_start = [float(v.position[2]) for v in self.team]
+        dz = max(abs(z - z_form) for z in self._z_start)
+        #: time of the vertical blend from the start heights to the formation altitude [s]
+        self.climb_time = max(1.0, 1.875 * dz / (0.8 * self.limit)) if dz > 1e-9 else 0.0
+        join_t0 = self.climb_time if sc.start == "ground" else 0.0  # type: ignore[attr-defined]
+        self._fn: dict[int, RefFn] = {}
+        leader0 = self._leader_fn(0.0)[0]
+        for k, i in enumerate(self.followers):
+            # the start offset from the leader, carried along with it until the join blends it
+            # into the slot (a world-fixed start would swing about the moving leader)
+            rel = np.array([self.team[i].position[0], self.team[i].position[1], z_form]) - leader0
+            start = self._carried_fn(rel)
+            target = self._cruise_fn(k)
+            make = lambda T, start=start, target=target: Blend(start, target, join_t0, T, about=self._leader_fn)  # noqa: E731
+            T = transition_time(make, join_t0, self.form.join_time, self.limit)
+            self._fn[i] = make(T)
+        self._event(0.0, "formation", f"{self.form.shape} formation, {len(self.followers)} follower(s) joining")
+
+    # ---- reference functions ------------------------------------------------------------
+
+    def _leader_fn(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = self.path(t)
+        return s.position, s.velocity, s.acceleration
+
+    def _carried_fn(self, rel: np.ndarray) -> RefFn:
+        return lambda t: rigid_slot(self._leader_fn(t), rel, "world")
+
+    def _rigid_fn(self, k: int) -> RefFn:
+        def fn(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return rigid_slot(self._leader_fn(t), self._offsets[k], self.form.frame, self._heading)
+
+        return fn
+
+    def _trail_fn(self, k: int) -> RefFn:
+        return lambda t: trail_slot(self.path, t, self._lags[k])
+
+    def _cruise_fn(self, k: int) -> RefFn:
+        return self._trail_fn(k) if self._cruise_line else self._rigid_fn(k)
+
+    def _transition_all(self, t: float, targets: list[RefFn], t_min: float) -> float:
+        """Blend every follower from its current function to its target; common duration [s]."""
+        current = [self._fn[i] for i in self.followers]
+
+        def fastest(T: float) -> RefFn:
+            # one function whose velocity carries the largest component over all followers,
+            # so one search bounds them all
+            blends = [Blend(c, g, t, T) for c, g in zip(current, targets)]
+            zero = np.zeros(3)
+            return lambda tt: (zero, np.array([max(float(np.abs(b(tt)[1]).max()) for b in blends), 0.0, 0.0]), zero)
+
+        T = transition_time(fastest, t, t_min, self.limit)
+        for i, c, g in zip(self.followers, current, targets):
+            self._fn[i] = Blend(c, g, t, T)
+        return T
+
+    # ---- events ---------------------------------------------------------------------------
+
+    def _event(self, t: float, kind: str, detail: str) -> None:
+        self.events.append(PlannerEvent(float(t), kind, detail))
+        log.info("t=%.3f %s: %s", t, kind, detail)
+
+    @property
+    def evading(self) -> bool:
+        """True while a moving-obstacle evasion offset is requested or still applied."""
+        return abs(self._target_offset) > 0 or abs(self._offset.w) > 0.05
+
+    @property
+    def lateral_offset(self) -> float:
+        """The team's current evasion offset along the leader path's right normal [m]."""
+        return self._offset.w
+
+    # ---- stationary obstacles ---------------------------------------------------------------
+
+    def _corridor_half_width(self) -> float:
+        if self._cruise_line or not self._offsets:
+            return 0.0
+        return max(abs(float(o[1])) for o in self._offsets)
+
+    def _check_stationary(self, t: float, leader_pos: np.ndarray) -> None:
+        for ob in self.obstacles:
+            if ob.name in self._detected:
+                continue
+            if distance_to_rectangle(leader_pos, ob.x_min, ob.x_max, ob.y_min, ob.y_max) > self.avoid.safety_radius:
+                continue
+            if self._bypass is not None or self.mode == "resume":
+                continue  # one obstacle at a time; retried next step
+            self._detected.add(ob.name)
+            self._event(t, "obstacle_detected", f"{ob.name} entered the {self.avoid.safety_radius:g} m safety zone")
+            if ob.height is not None and self.form.altitude > ob.height + self.avoid.safety_distance:
+                self._event(t, "obstacle_ignored", f"{ob.name}: {ob.height:g} m high, the team flies over it")
+                continue
+            self._plan_bypass(t, ob)
+
+    def _plan_bypass(self, t: float, ob: object) -> None:
+        now = self.path(t)
+        circle = circumscribed_circle(ob.x_min, ob.x_max, ob.y_min, ob.y_max)  # type: ignore[attr-defined]
+        name = ob.name  # type: ignore[attr-defined]
+        prim_i = self.path.geometry.index_at(now.s)
+        prim = self.path.geometry.primitives[prim_i]
+        c = np.asarray(circle.center)
+        p2 = now.position[:2]
+        u_c = float((c - p2) @ now.tangent)
+        lat = float((c - p2) @ right_normal(now.tangent))
+        big = circle.radius + self.avoid.safety_distance
+        if u_c < 0:
+            self._event(t, "obstacle_ignored", f"{name} is behind the leader")
+            return
+        half = self._corridor_half_width()
+        if abs(lat) >= big + half:
+            self._event(t, "obstacle_clear", f"{name}: the team's corridor passes {abs(lat) - big:.1f} m clear of it")
+            return
+        bypass = None
+        s_exit = now.s + u_c + big
+        if abs(lat) < big:
+            if not isinstance(prim, Line):
+                self._event(t, "bypass_unavailable", f"{name}: the leader is on a turn; keeping the line formation")
+            else:
+                side = choose_side(lat, self.avoid.side_rule, self.avoid.tie_side)
+                try:
+                    bypass = bypass_primitives(p2, now.tangent, circle, self.avoid.safety_distance,
+                                               self.scenario.path.corner_radius, side)  # type: ignore[attr-defined]
+                except ValueError as exc:
+                    self._event(t, "bypass_unavailable", f"{name}: {exc}")
+                    bypass = None
+                if bypass is not None:
+                    rejoin = now.s + bypass.exit_u
+                    line_end = self.path.geometry.offsets[prim_i + 1]
+                    if rejoin > line_end + 1e-6:
+                        self._event(t, "bypass_unavailable",
+                                    f"{name}: the path turns within the detour; keeping the line formation")
+                        bypass = None
+                if bypass is not None:
+                    geom = self.path.geometry.splice(now.s, bypass.primitives, now.s + bypass.exit_u)
+                    self.path = self.path.replan(t, geom)
+                    s_exit = now.s + bypass.length
+                    self._event(t, "bypass_planned",
+                                f"{name}: circle R_c {circle.radius:.2f} m + delta_d {self.avoid.safety_distance:g} m, "
+                                f"{'right' if bypass.side > 0 else 'left'} side, fillet {bypass.fillet:.2f} m, "
+                                f"detour {bypass.length - bypass.exit_u:.1f} m longer")
+        s_entry = now.s + (bypass.entry_u if bypass else max(u_c - big, 0.0))
+        s_arc_end = (now.s + sum(p.length for p in bypass.primitives[:3])) if bypass else now.s + u_c
+        self._bypass = _ActiveBypass(name, bypass, circle.center, big, s_entry, s_arc_end, s_exit)
+        if not self._cruise_line and self.followers:
+            T = self._transition_all(t, [self._trail_fn(k) for k in range(len(self.followers))],
+                                     self.form.transition_time)
+            self._event(t, "line_formation", f"single file, {self.form.line_spacing:g} m apart, over {T:.1f} s")
+        self.mode = "line"
+
+    def _advance_modes(self, t: float) -> None:
+        s_now = self.path(t).s
+        b = self._bypass
+        if b is not None:
+            if self.mode == "line" and s_now >= b.s_entry:
+                self.mode = "bypass"
+                self._event(t, "bypass_started", f"{b.name}: leader leaves the path")
+            last_lag = self._lags[-1] if self._lags else 0.0
+            if self.mode == "bypass" and s_now >= b.s_arc_end and t >= b.next_check:
+                b.next_check = t + 1.0
+                forced = s_now - last_lag >= b.s_exit
+                if self._cruise_line or not self.followers:
+                    if forced:
+                        self._bypass = None
+                        self.mode = "formation"
+                        self._event(t, "formation", f"{b.name} cleared by every member")
+                else:
+                    self._try_resume(t, b, forced)
+        if self.mode == "resume" and t >= self._resume_end:
+            self.mode = "formation"
+            self._restore_speed(t)
+            self._event(t, "formation", f"{self.form.shape} formation again")
+
+    def _try_resume(self, t: float, b: _ActiveBypass, forced: bool) -> bool:
+        """Start re-forming the cruise shape if no follower's blend comes within R of the obstacle.
+
+        The leader flies at ``RESUME_SPEED_FACTOR`` of its cruise speed meanwhile, which leaves
+        the followers that must catch up room within the velocity limit.
+        """
+        old_path, old_fn = self.path, dict(self._fn)
+        cfg = self.path.profile
+        s, sd, _ = cfg(t)
+        self.path = PathReference(self.path.geometry,
+                                  SpeedProfile(t, s, sd, RESUME_SPEED_FACTOR * cfg.cruise, cfg.accel, cfg.s_end),
+                                  self.path.altitude)
+        T = self._transition_all(t, [self._rigid_fn(k) for k in range(len(self.followers))],
+                                 self.form.transition_time)
+        c = np.asarray(b.center)
+        clear = True
+        for tt in t + np.linspace(0.0, T, 40):
+            for i in self.followers:
+                if np.hypot(*(self._fn[i](float(tt))[0][:2] - c)) < b.keep_out - 1e-6:
+                    clear = False
+                    break
+            if not clear:
+                break
+        if not clear and not forced:
+            self.path, self._fn = old_path, old_fn
+            return False
+        self._bypass = None
+        self._resume_end = t + T
+        self.mode = "resume"
+        self._event(t, "resume", f"{b.name} cleared by every member; back to {self.form.shape} over {T:.1f} s, "
+                                 f"leader at {RESUME_SPEED_FACTOR:g} x speed meanwhile")
+        return True
+
+    def _restore_speed(self, t: float) -> None:
+        cfg = self.path.profile
+        if cfg.cruise < self._cruise_speed:
+            s, sd, _ = cfg(t)
+            self.path = PathReference(self.path.geometry,
+                                      SpeedProfile(t, s, sd, self._cruise_speed, cfg.accel, cfg.s_end),
+                                      self.path.altitude)
+
+    # ---- heading of the formation frame -------------------------------------------------------
+
+    def _update_heading(self, t: float, dt: float) -> None:
+        if self.form.frame != "leader_heading":
+            return
+        tangent = self.path(t).tangent
+        target = math.atan2(tangent[1], tangent[0])
+        h = self._heading
+        err = (target - h.psi + math.pi) % (2 * math.pi) - math.pi
+        omega = 1.0  # [rad/s]: critically damped second-order filter of the path heading
+        acc = omega**2 * err - 2 * omega * h.rate
+        rate = h.rate + acc * dt
+        self._heading = Heading(h.psi + rate * dt, rate, acc)
+
+    # ---- moving obstacles ---------------------------------------------------------------------
+
+    def _ingest(self, obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None) -> None:
+        if not obstacle_tracks:
+            return
+        for name, report in obstacle_tracks.items():
+            track = self.tracks.get(name)
+            if track is None:
+                track = self.tracks[name] = ObstacleTrack()
+                self._event(report[0], "track_started", f"moving obstacle {name}")
+            track.add(float(report[0]), report[1])
+
+    def _evasion(self, t: float, dt: float, refs: list[list[np.ndarray]]) -> None:
+        live = [tr for tr in self.tracks.values() if not tr.empty]
+        normal = np.zeros(3)
+        now = self.path(t)
+        normal[:2] = right_normal(now.tangent)
+        if live:
+            pos = np.array([r[0] for r in refs])
+            vel = np.array([r[1] for r in refs])
+            opos = np.array([tr.predict(t) for tr in live])
+            ovel = np.array([tr.velocity() for tr in live])
+            clearance = self.avoid.protected_distance + self.avoid.margin
+            target = evasion_offset(pos, vel, opos, ovel, normal, self._offset.w, clearance,
+                                    self.avoid.horizon, self.avoid.max_offset, self.avoid.tie_side)
+        else:
+            target = 0.0
+        if (target != 0.0) != (self._target_offset != 0.0):
+            names = ", ".join(sorted(self.tracks))
+            self._event(t, "evasion_started" if target else "evasion_ended",
+                        f"lateral offset {target:+.2f} m ({names})" if target else "offset returns to 0")
+        self._target_offset = target
+        w, wd, wdd = self._offset.step(target, dt)
+        if w == 0.0 and wd == 0.0:
+            return
+        tangent = np.array([now.tangent[0], now.tangent[1], 0.0])
+        kappa, sd = now.curvature, now.s_dot
+        sdd = self.path.profile(t)[2]
+        n_dot = -kappa * sd * tangent
+        n_ddot = -kappa * sdd * tangent - kappa**2 * sd**2 * normal
+        for r in refs:
+            r[0] = r[0] + w * normal
+            r[1] = r[1] + wd * normal + w * n_dot
+            r[2] = r[2] + wdd * normal + 2 * wd * n_dot + w * n_ddot
+
+    # ---- the step -------------------------------------------------------------------------------
+
+    def update(
+        self,
+        t: float,
+        team_states: Sequence[VehicleState],
+        obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None = None,
+    ) -> list[PositionReference]:
+        """References for every team vehicle at time t.
+
+        Parameters
+        ----------
+        t : float
+            Simulation time [s]; calls must not go back in time.
+        team_states : sequence of VehicleState
+            One per team vehicle, in scenario order (the leader's position drives detection).
+        obstacle_tracks : mapping name -> (t_report [s], position NED (3,) [m]), optional
+            The latest decoded position report of each moving obstacle (e.g. from its
+            GLOBAL_POSITION_INT). A report older than or equal to the last one seen is ignored.
+
+        Returns
+        -------
+        list of PositionReference
+            In scenario order; yaw is each vehicle's start yaw.
+        """
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t!r}")
+        if len(team_states) != len(self.team):
+            raise ValueError(f"team_states has {len(team_states)} states; the scenario's team has {len(self.team)}")
+        if self._t_prev is not None and t < self._t_prev - 1e-12:
+            raise ValueError(f"time went back from {self._t_prev!r} to {t!r} s")
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
+
+        leader_state = team_states[self.leader]
+        leader_pos = np.asarray(leader_state.position, dtype=float)
+        if not np.all(np.isfinite(leader_pos)):
+            leader_pos = self.path(t).position  # sense with the reference when the state is bad
+        self._ingest(obstacle_tracks)
+        self._check_stationary(t, leader_pos)
+        self._advance_modes(t)
+        self._update_heading(t, dt)
+
+        refs: list[list[np.ndarray]] = [None] * len(self.team)  # type: ignore[list-item]
+        refs[self.leader] = list(self._leader_fn(t))
+        for i in self.followers:
+            refs[i] = list(self._fn[i](t))
+        self._climb(t, refs)
+        self._evasion(t, dt, refs)
+        return [
+            PositionReference(position=r[0], velocity=r[1], acceleration=r[2], yaw=self._yaw[i], yaw_rate=0.0)
+            for i, r in enumerate(refs)
+        ]
+
+    def _climb(self, t: float, refs: list[list[np.ndarray]]) -> None:
+        if self.climb_time <= 0.0:
+            return
+        lam, d1, d2 = smoothstep5(t / self.climb_time)
+        if lam >= 1.0:
+            return
+        d1 /= self.climb_time
+        d2 /= self.climb_time**2
+        for i, r in enumerate(refs):
+            z0 = self._z_start[i]
+            zf, vzf, azf = r[0][2], r[1][2], r[2][2]
+            r[0] = r[0].copy()
+            r[1] = r[1].copy()
+            r[2] = r[2].copy()
+            r[0][2] = z0 + lam * (zf - z0)
+            r[1][2] = lam * vzf + d1 * (zf - z0)
+            r[2][2] = lam * azf + 2 * d1 * vzf + d2 * (zf - z0)

@@ -1,0 +1,484 @@
+"""The gateway's network loop: one TCP server per vehicle, one poll loop per process.
+
+Vehicle ``N`` listens on ``bind:4560 + N + port_offset``; the autopilot is the client. One
+process may serve several vehicles (a single ``poll`` over every socket); each vehicle keeps
+its own link and, in lockstep, its own pace.
+
+Lockstep
+    A vehicle sends its sensor frames stamped with simulation time as soon as an autopilot
+    connects, steps the plant by ``dt`` only after the answer to those frames, and sends the
+    next ones at once. Unanswered frames are re-sent after ``resend_after`` seconds (garbage
+    can swallow an answer); after ``give_up_after`` seconds without progress the run ends with
+    :class:`AutopilotTimeout`, naming the vehicle and what it waited for.
+Real time
+    Every vehicle steps when the wall clock says so (``dt / speed`` wall seconds a step, from
+    the moment every vehicle's autopilot has connected once) on its latest command; if no
+    valid answer came for ``hold_time`` seconds the motors are cut (and it says so) until
+    answers resume.
+
+An autopilot that disconnects is waited for: the next one to connect gets the current sensor
+frames and the run goes on. A second connection replaces the first. Output that the autopilot
+does not read is queued up to one frame set; beyond that new frames are dropped and counted.
+
+Ready signal
+    When every vehicle listens, :func:`serve` calls ``on_ready(info)`` and, if the config has
+    ``ready_file``, writes ``info`` there as JSON (atomically: written to a temporary name, then
+    renamed), where ``info = {"event": "ready", "pid": …, "mode": …, "vehicles": [{"instance",
+    "sysid", "name", "host", "port"}, …]}``. The ``quadcosim gateway`` command also prints it
+    on stdout as one line ``QUADCOSIM_GATEWAY_READY {json}``.
+Exit
+    Counters of every vehicle are logged (and written to ``summary_file`` as JSON) on every
+    exit, including errors.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import logging
+import os
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from .config import GatewayConfig
+from .vehicle import VehicleSim
+
+log = logging.getLogger(__name__)
+
+_POLL_CAP = 0.1  # s: longest poll, so a stop request is seen promptly
+_RECV_SIZE = 1 << 16
+
+
+class GatewayError(RuntimeError):
+    """The gateway cannot go on (the message says which vehicle and why)."""
+
+
+class AutopilotTimeout(GatewayError):
+    """No autopilot connected, or none answered, within the configured time-out."""
+
+
+class _Link:
+    """One vehicle's socket state."""
+
+    __slots__ = ("sim", "listener", "client", "outbox", "last_send", "last_progress", "connected_once", "done", "sent_step", "dropped_sends")
+
+    def __init__(self, sim: VehicleSim, listener: socket.socket) -> None:
+        self.sim = sim
+        self.listener = listener
+        self.client: socket.socket | None = None
+        self.outbox = b""
+        self.last_send = 0.0
+        self.last_progress = time.monotonic()
+        self.connected_once = False
+        self.done = False
+        self.sent_step = -1
+        self.dropped_sends = 0
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        s.bind((host, port))
+    except OSError as exc:
+        s.close()
+        hint = " (another gateway or run is using it; choose another --port-offset)" if exc.errno == errno.EADDRINUSE else ""
+        raise GatewayError(f"cannot listen on {host}:{port}: {exc.strerror}{hint}") from exc
+    s.listen(4)
+    s.setblocking(False)
+    return s
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+class _Server:
+    def __init__(self, config: GatewayConfig, fmu_path: Path, stop: threading.Event | None) -> None:
+        self.config = config
+        self.stop = stop or threading.Event()
+        self.links: list[_Link] = []
+        self.poller = select.poll()
+        self.fds: dict[int, tuple[str, _Link]] = {}
+        self.started = time.monotonic()
+        try:
+            for v in config.vehicles:
+                sim = VehicleSim(v, config, fmu_path)
+                try:
+                    listener = _listen(config.bind, v.port(config.port_offset))
+                except BaseException:
+                    sim.close()
+                    raise
+                link = _Link(sim, listener)
+                self.links.append(link)
+                self._register(listener, "listen", link, select.POLLIN)
+        except BaseException:
+            self.close()
+            raise
+
+    # -- sockets -----------------------------------------------------------------------------
+
+    def _register(self, sock: socket.socket, kind: str, link: _Link, mask: int) -> None:
+        self.fds[sock.fileno()] = (kind, link)
+        self.poller.register(sock.fileno(), mask)
+
+    def _drop_client(self, link: _Link, why: str) -> None:
+        sock, link.client = link.client, None
+        if sock is None:
+            return
+        fd = sock.fileno()
+        self.fds.pop(fd, None)
+        try:
+            self.poller.unregister(fd)
+        except (KeyError, ValueError):
+            pass
+        sock.close()
+        link.outbox = b""
+        link.sim.parser.reset()
+        link.sim.counters["disconnects"] += 1
+        link.last_progress = time.monotonic()
+        if not link.done:
+            log.warning("%s: autopilot %s at t = %.3f s; waiting for a new one", link.sim.label, why, link.sim.t)
+
+    def _accept(self, link: _Link) -> None:
+        try:
+            sock, addr = link.listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return
+        if link.client is not None:
+            self._drop_client(link, "replaced by a new connection")
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setblocking(False)
+        link.client = sock
+        link.connected_once = True
+        link.sim.counters["connections"] += 1
+        link.last_progress = time.monotonic()
+        self._register(sock, "client", link, select.POLLIN)
+        log.info("%s: autopilot connected from %s:%d", link.sim.label, *addr)
+        if link.done:
+            return
+        if self.config.mode == "lockstep":
+            self._send_current(link)
+
+    def _send(self, link: _Link, data: bytes) -> None:
+        sock = link.client
+        if sock is None:
+            return
+        if link.outbox:
+            self._flush(link)
+            if link.outbox:
+                link.dropped_sends += 1
+                link.sim.warn("backlog", "autopilot is not reading; frames dropped")
+                return
+        try:
+            n = sock.send(data)
+        except BlockingIOError:
+            n = 0
+        except OSError as exc:
+            self._drop_client(link, f"lost ({exc.strerror or exc})")
+            return
+        if n < len(data):
+            link.outbox = data[n:]
+            self.poller.modify(sock.fileno(), select.POLLIN | select.POLLOUT)
+        link.last_send = time.monotonic()
+
+    def _flush(self, link: _Link) -> None:
+        sock = link.client
+        if sock is None or not link.outbox:
+            return
+        try:
+            n = sock.send(link.outbox)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._drop_client(link, f"lost ({exc.strerror or exc})")
+            return
+        link.outbox = link.outbox[n:]
+        if not link.outbox:
+            self.poller.modify(sock.fileno(), select.POLLIN)
+
+    def _send_current(self, link: _Link) -> None:
+        """Lockstep: the frames of the current step (built once; a repeat counts as a re-send)."""
+        sim = link.sim
+        if link.sent_step == sim.step_index:
+            self._send(link, sim.resend())
+        else:
+            link.sent_step = sim.step_index
+            self._send(link, sim.sensor_frames())
+
+    def _read(self, link: _Link, now: float) -> bool:
+        """Receive what the autopilot sent; False when the connection closed."""
+        try:
+            data = link.client.recv(_RECV_SIZE)
+        except (BlockingIOError, InterruptedError):
+            return True
+        except OSError as exc:
+            self._drop_client(link, f"lost ({exc.strerror or exc})")
+            return False
+        if not data:
+            self._drop_client(link, "disconnected")
+            return False
+        link.sim.receive(data, now)
+        return True
+
+    # -- lockstep ------------------------------------------------------------------------------
+
+    def _end_reached(self, sim: VehicleSim) -> bool:
+        end = self.config.end_time
+        return end is not None and sim.t >= end - 0.5 * sim.dt
+
+    def run_lockstep(self) -> None:
+        cfg = self.config
+        poll = self.poller.poll
+        fds = self.fds
+        resend_after = cfg.resend_after
+        for link in self.links:
+            link.done = self._end_reached(link.sim)
+        while not self.stop.is_set():
+            if all(link.done for link in self.links):
+                return
+            now = time.monotonic()
+            timeout = _POLL_CAP
+            for link in self.links:
+                if link.client is not None and not link.done:
+                    timeout = min(timeout, max(0.0, link.last_send + resend_after - now))
+            for fd, event in poll(timeout * 1000.0):
+                entry = fds.get(fd)
+                if entry is None:
+                    continue
+                kind, link = entry
+                if kind == "listen":
+                    self._accept(link)
+                    continue
+                if event & select.POLLOUT:
+                    self._flush(link)
+                if not event & (select.POLLIN | select.POLLHUP | select.POLLERR):
+                    continue
+                now = time.monotonic()
+                if not self._read(link, now) or link.done:
+                    continue
+                sim = link.sim
+                if sim.answered:
+                    sim.step()
+                    link.last_progress = now
+                    link.sent_step = sim.step_index
+                    self._send(link, sim.sensor_frames())
+                    if self._end_reached(sim):
+                        link.done = True
+            self._lockstep_timeouts()
+
+    def _lockstep_timeouts(self) -> None:
+        cfg = self.config
+        now = time.monotonic()
+        for link in self.links:
+            if link.done:
+                continue
+            sim = link.sim
+            if link.client is not None and now - link.last_send >= cfg.resend_after:
+                self._send_current(link)
+            if not link.connected_once:
+                if cfg.connect_timeout > 0 and now - self.started > cfg.connect_timeout:
+                    raise AutopilotTimeout(
+                        f"{sim.label}: no autopilot connected to {cfg.bind}:{sim.vehicle.port(cfg.port_offset)} "
+                        f"within connect_timeout = {cfg.connect_timeout:g} s"
+                    )
+            elif now - link.last_progress > cfg.give_up_after:
+                waiting = (
+                    f"an answer to the sensor frame of time_usec {sim.time_usec}"
+                    if link.client is not None
+                    else "an autopilot to reconnect"
+                )
+                raise AutopilotTimeout(
+                    f"{sim.label}: waited {cfg.give_up_after:g} s (give_up_after) at t = {sim.t:.3f} s for {waiting}; "
+                    f"{sim.counters['resends']} re-sends, parser {sim.parser.counters.as_dict()}"
+                )
+
+    # -- real time -----------------------------------------------------------------------------
+
+    def run_realtime(self) -> None:
+        cfg = self.config
+        period = cfg.dt / cfg.speed
+        poll = self.poller.poll
+        # Wait until every vehicle's autopilot has connected once, then start the clock.
+        while not self.stop.is_set() and not all(link.connected_once for link in self.links):
+            for fd, _ev in poll(_POLL_CAP * 1000.0):
+                entry = self.fds.get(fd)
+                if entry and entry[0] == "listen":
+                    self._accept(entry[1])
+                elif entry:
+                    self._read(entry[1], time.monotonic())
+            if cfg.connect_timeout > 0 and time.monotonic() - self.started > cfg.connect_timeout:
+                missing = [link.sim.label for link in self.links if not link.connected_once]
+                raise AutopilotTimeout(f"no autopilot connected within connect_timeout = {cfg.connect_timeout:g} s: {', '.join(missing)}")
+        t0 = time.monotonic()
+        for link in self.links:
+            link.sim.last_command_wall = t0
+            self._send(link, link.sim.sensor_frames())
+        k = 0
+        late = 0
+        while not self.stop.is_set():
+            if all(link.done for link in self.links):
+                return
+            deadline = t0 + (k + 1) * period
+            now = time.monotonic()
+            timeout = min(_POLL_CAP, max(0.0, deadline - now))
+            for fd, event in poll(timeout * 1000.0):
+                entry = self.fds.get(fd)
+                if entry is None:
+                    continue
+                kind, link = entry
+                if kind == "listen":
+                    self._accept(link)
+                    continue
+                if event & select.POLLOUT:
+                    self._flush(link)
+                if event & (select.POLLIN | select.POLLHUP | select.POLLERR):
+                    self._read(link, time.monotonic())
+            now = time.monotonic()
+            if now < deadline:
+                continue
+            for link in self.links:
+                if link.done:
+                    continue
+                sim = link.sim
+                if now - sim.last_command_wall > cfg.hold_time:
+                    sim.cut_motors()
+                sim.step()
+                self._send(link, sim.sensor_frames())
+                if self._end_reached(sim):
+                    link.done = True
+            k += 1
+            if now - (t0 + (k + 1) * period) > 0.25:
+                # More than a quarter second behind the wall clock: drop the backlog, do not race.
+                late += 1
+                behind = now - (t0 + k * period)
+                skipped = int(behind / period)
+                t0 += skipped * period
+                log.warning("real time: %.3f s behind the wall clock at step %d; the clock is re-based (speed too high for this machine?)", behind, k)
+
+    # -- end -----------------------------------------------------------------------------------
+
+    def ready_info(self) -> dict:
+        cfg = self.config
+        return {
+            "event": "ready",
+            "pid": os.getpid(),
+            "mode": cfg.mode,
+            "vehicles": [
+                {"instance": link.sim.vehicle.instance, "sysid": link.sim.sysid, "name": link.sim.vehicle.name,
+                 "host": cfg.bind, "port": link.sim.vehicle.port(cfg.port_offset)}
+                for link in self.links
+            ],
+        }  # fmt: skip
+
+    def summary(self) -> dict:
+        out = []
+        for link in self.links:
+            s = link.sim.summary()
+            s["counters"]["dropped_sends"] = link.dropped_sends
+            out.append(s)
+        return {"mode": self.config.mode, "vehicles": out}
+
+    def close(self) -> None:
+        for link in self.links:
+            if link.client is not None:
+                try:
+                    link.client.close()
+                except OSError:
+                    pass
+                link.client = None
+            link.listener.close()
+            link.sim.close()
+
+
+def _log_summary(summary: dict) -> None:
+    for v in summary["vehicles"]:
+        c, p = v["counters"], v["parser"]
+        errors = (
+            p["bad_crc"] + p["truncated"] + p["unknown_id"] + p["bad_header"] + p["wrong_sysid"]
+            + c["controls_clamped"] + c["controls_nonfinite"] + c["stale_answers"] + c["future_answers"]
+            + c["dropped_sends"] + c["motor_cuts"]
+        )  # fmt: skip
+        level = logging.WARNING if errors else logging.INFO
+        log.log(
+            level,
+            "vehicle %d (%s): t = %.3f s, %d steps, %d sensor frames (%d re-sent), %d actuator msgs (%d accepted, "
+            "%d stale, %d future), %d heartbeats; dropped: %d bad CRC, %d truncated, %d unknown id, %d bad header, "
+            "%d wrong sysid, %d bytes skipped; controls: %d clamped, %d non-finite, %d disarmed; %d motor cuts; "
+            "%d connections, %d disconnects, %d sends dropped",
+            v["instance"], v["name"], v["t"], c["steps"], c["sensor_frames"], c["resends"], c["actuator_received"],
+            c["actuator_accepted"], c["stale_answers"], c["future_answers"], c["heartbeats_received"], p["bad_crc"],
+            p["truncated"], p["unknown_id"], p["bad_header"], p["wrong_sysid"], p["bytes_skipped"],
+            c["controls_clamped"], c["controls_nonfinite"], c["disarmed_answers"], c["motor_cuts"],
+            c["connections"], c["disconnects"], c["dropped_sends"],
+        )  # fmt: skip
+
+
+def serve(
+    config: GatewayConfig,
+    fmu_path: str | Path | None = None,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[dict], None] | None = None,
+) -> dict:
+    """Run the gateway until ``end_time``, a stop request, or an error; return the summary.
+
+    Parameters
+    ----------
+    config : GatewayConfig
+    fmu_path : path-like, optional
+        Default: ``config.fmu``, else :func:`quadcosim.fmu.build.ensure_fmu`.
+    stop : threading.Event, optional
+        Set it (from another thread or a signal handler) to end the run cleanly.
+    on_ready : callable, optional
+        Called with the ready info once every vehicle listens.
+
+    Returns
+    -------
+    dict
+        ``{"mode", "vehicles": [{"instance", "sysid", "name", "t", "counters", "parser",
+        "ignored_messages", "state"}]}`` — also logged, and written to ``summary_file``.
+
+    Raises
+    ------
+    AutopilotTimeout
+        An autopilot did not connect or answer in time (lockstep).
+    GatewayError
+        A port cannot be bound.
+    quadcosim.gateway.plant.PlantError
+        The FMU failed.
+    """
+    if fmu_path is None:
+        fmu_path = config.fmu
+    if fmu_path is None:
+        from quadcosim.fmu.build import ensure_fmu
+
+        fmu_path = ensure_fmu()
+    server = _Server(config, Path(fmu_path), stop)
+    summary: dict = {}
+    try:
+        info = server.ready_info()
+        if config.ready_file is not None:
+            _write_json_atomic(config.ready_file, info)
+        if on_ready is not None:
+            on_ready(info)
+        if config.mode == "lockstep":
+            server.run_lockstep()
+        else:
+            server.run_realtime()
+    finally:
+        try:
+            summary = server.summary()
+        finally:
+            server.close()
+        _log_summary(summary)
+        if config.summary_file is not None:
+            _write_json_atomic(config.summary_file, summary)
+    return summary

@@ -1,0 +1,356 @@
+"""One simulated vehicle, without sockets: the plant, its sensors, and the simulator side of HIL.
+
+:class:`VehicleSim` holds the plant FMU and everything stepped with it (sensor models, wind,
+disturbance events, telemetry CSV, tlog) and speaks the link in bytes: :meth:`sensor_frames`
+gives the frames to send for the current time, :meth:`receive` takes the autopilot's bytes.
+The loops that drive it over TCP (lockstep and real time) are in :mod:`.server`.
+
+Lockstep semantics (as PX4 and its simulators do it): sensor frames carry the simulation time
+in ``time_usec``; the autopilot's ``HIL_ACTUATOR_CONTROLS`` answering them carries the same
+``time_usec``; only an answer to the current frame lets the plant step (:attr:`answered`). A
+late answer to an older frame is ignored and counted (``stale_answers``).
+
+Controls are checked before they reach the FMU: a non-finite control keeps that rotor's last
+good command, an out-of-range one is clamped to [0, 1]; both are counted and warned about.
+A disarmed answer (``MAV_MODE_FLAG_SAFETY_ARMED`` clear) commands the rotors to zero.
+Rotor speed command = control · ``omega_max`` [rad/s] of the plant.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from quadcosim import hil
+
+from .config import GatewayConfig, VehicleConfig
+from .disturbances import DisturbanceSchedule, WindModel
+from .plant import OUTPUT_INDEX, OUTPUT_NAMES, Plant
+from .sensors import SensorModel
+from .tlog import TlogWriter
+
+log = logging.getLogger(__name__)
+
+#: Columns of the plant telemetry CSV: time [s], every FMU output (SI), applied rotor commands [rad/s].
+TELEMETRY_COLUMNS = ("t",) + OUTPUT_NAMES + ("omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4")
+
+# Published parameter sets of DESIGN.md, used when no vehicle-definition loader is installed.
+# "os4" is the FMU's own default set (Bouabdallah's OS4 simulator constants).
+_BUILTIN_VEHICLES: dict[str, dict[str, float]] = {
+    "os4": {},
+    "icra2005": {"m": 0.65, "l": 0.23, "Ixx": 7.5e-3, "Iyy": 7.5e-3, "Izz": 1.3e-2, "Jr": 6e-5},
+}
+
+_I = OUTPUT_INDEX
+_Q = (_I["qw"], _I["qx"], _I["qy"], _I["qz"])
+_W = (_I["p"], _I["q"], _I["r"])
+_P = (_I["x"], _I["y"], _I["z"])
+_V = (_I["vx"], _I["vy"], _I["vz"])
+_A = (_I["acc_x"], _I["acc_y"], _I["acc_z"])
+
+
+def vehicle_parameters(name: str) -> dict[str, float]:
+    """FMU parameters of vehicle definition ``name`` (via ``quadcosim.vehicle.load_vehicle`` when present)."""
+    try:
+        from quadcosim.vehicle import load_vehicle  # type: ignore[import-not-found]
+    except ImportError:
+        load_vehicle = None
+    if load_vehicle is not None:
+        v = load_vehicle(name)
+        for attr in ("plant", "parameters", "plant_parameters"):
+            if hasattr(v, attr):
+                v = getattr(v, attr)
+                break
+        if isinstance(v, Mapping):
+            return {str(k): float(x) for k, x in v.items()}
+        return {str(k): float(x) for k, x in dict(v).items()}
+    if name not in _BUILTIN_VEHICLES:
+        raise ValueError(f"unknown vehicle definition {name!r}; built in: {', '.join(_BUILTIN_VEHICLES)}")
+    return dict(_BUILTIN_VEHICLES[name])
+
+
+class _WarnOnce:
+    """Logs the first occurrence of a kind of fault, then every 1000th (floods stay readable)."""
+
+    def __init__(self, prefix: str) -> None:
+        self.prefix = prefix
+        self.seen: dict[str, int] = {}
+
+    def __call__(self, kind: str, message: str, *args: object) -> None:
+        n = self.seen.get(kind, 0) + 1
+        self.seen[kind] = n
+        if n == 1 or n % 1000 == 0:
+            log.warning("%s: " + message + (f" (seen {n} times)" if n > 1 else ""), self.prefix, *args)
+
+
+class VehicleSim:
+    """The plant of one vehicle and the simulator side of its HIL link (no sockets).
+
+    Parameters
+    ----------
+    vehicle : VehicleConfig
+        This vehicle.
+    config : GatewayConfig
+        The process settings (dt, mode, home, seed, epoch …).
+    fmu_path : path-like
+        ``Quadrotor.fmu``.
+    """
+
+    def __init__(self, vehicle: VehicleConfig, config: GatewayConfig, fmu_path: str | Path) -> None:
+        self.vehicle = vehicle
+        self.config = config
+        self.sysid = vehicle.sysid
+        self.label = f"vehicle {vehicle.instance} ({vehicle.name}, sysid {vehicle.sysid})"
+        self.warn = _WarnOnce(self.label)
+        self.dt = float(config.dt)
+        self.dt_usec = int(round(self.dt * 1e6))
+        if abs(self.dt_usec - self.dt * 1e6) > 1e-6 or self.dt_usec <= 0:
+            raise ValueError(f"gateway.dt = {self.dt!r} s must be a whole number of microseconds")
+        self.lockstep = config.mode == "lockstep"
+        self.home = config.home
+
+        params = vehicle_parameters(vehicle.vehicle)
+        params.update(dict(vehicle.plant))
+        params.update(vehicle.initial.fmu_parameters())
+        defaults = _fmu_defaults(fmu_path, ("m", "b", "g", "omega_max"))
+        m = params.get("m", defaults["m"])
+        b = params.get("b", defaults["b"])
+        g = params.get("g", defaults["g"])
+        self.omega_max = float(params.get("omega_max", defaults["omega_max"]))
+        airborne = vehicle.initial.position[2] < 0.0
+        self.hover_omega = math.sqrt(m * g / (4.0 * b)) if b > 0 else 0.0
+        if vehicle.initial.omega is None:
+            params["omega0"] = self.hover_omega if airborne else 0.0
+        self.plant = Plant(fmu_path, params, instance_name=f"{vehicle.name}")
+        self.parameters = params
+
+        seeds = np.random.SeedSequence([config.seed, vehicle.instance]).spawn(2)
+        self.sensors = SensorModel(vehicle.sensors, self.home, np.random.default_rng(seeds[0]))
+        self.wind = WindModel(vehicle.wind, self.dt, np.random.default_rng(seeds[1]))
+        self.disturbances = DisturbanceSchedule(vehicle.disturbances)
+        self.plant.set_wind(self.wind.value)
+
+        self.encoder = hil.Encoder(vehicle.sysid, hil.SIMULATOR_COMPONENT_ID)
+        self.parser = hil.FrameParser(
+            accept_sysid=vehicle.sysid, accept_msgids=(hil.MSG_HIL_ACTUATOR_CONTROLS, hil.MSG_HEARTBEAT)
+        )
+        self.tlog = TlogWriter(vehicle.tlog, config.epoch_usec) if vehicle.tlog else None
+        self._csv = None
+        if vehicle.telemetry:
+            path = Path(vehicle.telemetry)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._csv = open(path, "w", encoding="ascii", buffering=1 << 16)  # noqa: SIM115 (closed in close())
+            self._csv.write(",".join(TELEMETRY_COLUMNS) + "\n")
+        self._csv_every = vehicle.telemetry_every
+
+        self.step_index = 0
+        self.answered = False
+        # The command applied over the next step [rad/s]; the initial rotor speed until the first answer.
+        w0 = float(params.get("omega0", 0.0))
+        self.command = [w0, w0, w0, w0]
+        self._good_controls = [w0 / self.omega_max if self.omega_max > 0 else 0.0] * 4
+        self.last_frames = b""
+        self.last_command_wall = time.monotonic()
+        self.motors_cut = False
+        self.autopilot_heartbeat: hil.Heartbeat | None = None
+        self._hb_schedule = max(1, int(round(1e6 / config.heartbeat_rate)))
+        self._hb_last = -1
+        self._state_every = config.state_every
+        self.counters: dict[str, int] = dict(
+            steps=0, sensor_frames=0, resends=0, frames_sent=0, bytes_in=0, actuator_received=0,
+            actuator_accepted=0, stale_answers=0, future_answers=0, duplicate_answers=0,
+            heartbeats_received=0, controls_clamped=0, controls_nonfinite=0, disarmed_answers=0,
+            connections=0, disconnects=0, motor_cuts=0,
+        )  # fmt: skip
+
+    # -- time ----------------------------------------------------------------------------------
+
+    @property
+    def time_usec(self) -> int:
+        """Simulation time of the current state [µs]."""
+        return self.step_index * self.dt_usec
+
+    @property
+    def t(self) -> float:
+        """Simulation time of the current state [s]."""
+        return self.step_index * self.dt_usec * 1e-6
+
+    # -- outgoing ------------------------------------------------------------------------------
+
+    def sensor_frames(self) -> bytes:
+        """Frames for the current time: HIL_SENSOR, HIL_STATE_QUATERNION, and HIL_GPS / HEARTBEAT when due.
+
+        Returns them concatenated (one ``send``); each is also written to the tlog.
+        """
+        t_us = self.time_usec
+        out = self.plant.outputs_view()
+        enc = self.encoder
+        values, fields = self.sensors.sensor_values(t_us, out, self.wind.value)
+        frames = [hil.encode_hil_sensor_values(enc, t_us, values, fields)]
+        if self.step_index % self._state_every == 0:
+            frames.append(
+                hil.encode_hil_state_values(
+                    enc, t_us,
+                    (out[_Q[0]], out[_Q[1]], out[_Q[2]], out[_Q[3]]),
+                    (out[_W[0]], out[_W[1]], out[_W[2]]),
+                    (out[_P[0]], out[_P[1]], out[_P[2]]),
+                    (out[_V[0]], out[_V[1]], out[_V[2]]),
+                    (out[_A[0]], out[_A[1]], out[_A[2]]),
+                    self.home,
+                )  # fmt: skip
+            )
+        gps = self.sensors.gps(t_us, out)
+        if gps is not None:
+            frames.append(hil.encode_hil_gps(enc, gps))
+        k = t_us // self._hb_schedule
+        if k != self._hb_last:
+            self._hb_last = k
+            frames.append(hil.encode_heartbeat(enc, hil.SIMULATOR_HEARTBEAT))
+        if self.tlog is not None:
+            for f in frames:
+                self.tlog.write(t_us, f)
+        data = b"".join(frames)
+        self.last_frames = data
+        self.counters["sensor_frames"] += 1
+        self.counters["frames_sent"] += len(frames)
+        return data
+
+    def resend(self) -> bytes:
+        """The last sensor frames again (same ``time_usec``: the autopilot sees a repeat)."""
+        self.counters["resends"] += 1
+        return self.last_frames
+
+    # -- incoming ------------------------------------------------------------------------------
+
+    def receive(self, data: bytes, now: float | None = None) -> None:
+        """Take bytes from the autopilot; garbage is counted and dropped, never raised.
+
+        In lockstep, an answer to the current sensor frame sets :attr:`answered`; in real time
+        every valid answer replaces the command. ``now`` is the wall-clock time (monotonic [s]).
+        """
+        self.counters["bytes_in"] += len(data)
+        for frame in self.parser.feed(data):
+            if self.tlog is not None:
+                self.tlog.write(self.time_usec, frame.raw)
+            if frame.msgid == hil.MSG_HIL_ACTUATOR_CONTROLS:
+                self._on_actuator(hil.decode_hil_actuator_controls(frame.payload), now)
+            else:  # heartbeat
+                self.counters["heartbeats_received"] += 1
+                self.autopilot_heartbeat = hil.decode_heartbeat(frame.payload)
+
+    def _on_actuator(self, msg: hil.ActuatorControls, now: float | None) -> None:
+        c = self.counters
+        c["actuator_received"] += 1
+        if self.lockstep:
+            if msg.time_usec < self.time_usec:
+                c["stale_answers"] += 1
+                return
+            if msg.time_usec > self.time_usec:
+                c["future_answers"] += 1
+                self.warn("future", "answer stamped %d µs is ahead of the sensor frame %d µs; ignored", msg.time_usec, self.time_usec)
+                return
+            if self.answered:
+                c["duplicate_answers"] += 1
+                return
+        self._set_controls(msg)
+        c["actuator_accepted"] += 1
+        self.answered = True
+        self.last_command_wall = time.monotonic() if now is None else now
+        if self.motors_cut:
+            self.motors_cut = False
+            log.warning("%s: actuator controls again at t = %.3f s: motors resumed", self.label, self.t)
+
+    def _set_controls(self, msg: hil.ActuatorControls) -> None:
+        good = self._good_controls
+        if not msg.armed:
+            self.counters["disarmed_answers"] += 1
+            self.command = [0.0, 0.0, 0.0, 0.0]
+            return
+        cmd = [0.0, 0.0, 0.0, 0.0]
+        for k in range(4):
+            u = msg.controls[k]
+            if not math.isfinite(u):
+                self.counters["controls_nonfinite"] += 1
+                self.warn("nonfinite", "control %d is %r at t = %.3f s; holding its last good value %.4f", k, u, self.t, good[k])
+                u = good[k]
+            elif u < 0.0 or u > 1.0:
+                self.counters["controls_clamped"] += 1
+                self.warn("range", "control %d = %r at t = %.3f s is outside [0, 1]; clamped", k, u, self.t)
+                u = 0.0 if u < 0.0 else 1.0
+            good[k] = u
+            cmd[k] = u * self.omega_max
+        self.command = cmd
+
+    def cut_motors(self) -> None:
+        """Real time: no answer for the hold time; command zero rotor speed until answers resume."""
+        if not self.motors_cut:
+            self.motors_cut = True
+            self.counters["motor_cuts"] += 1
+            log.warning("%s: no actuator controls for %.2f s (wall) at t = %.3f s: motors cut", self.label, self.config.hold_time, self.t)
+        self.command = [0.0, 0.0, 0.0, 0.0]
+
+    # -- stepping ------------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """Apply the command, disturbances and wind over [t, t + dt), step the plant, log telemetry."""
+        plant = self.plant
+        t = self.t
+        if self._csv is not None and self.step_index % self._csv_every == 0:
+            self._write_row(t)
+        plant.set_rotor_commands(self.command)
+        if self.disturbances.active_any:
+            force, torque = self.disturbances.over_step(t, self.dt)
+            plant.set_disturbance(force, torque)
+        if not self.wind.constant:
+            plant.set_wind(self.wind.value)
+        plant.step(self.dt)
+        self.wind.advance()
+        self.step_index += 1
+        self.counters["steps"] += 1
+        self.answered = False
+
+    def _write_row(self, t: float) -> None:
+        out = self.plant.outputs_view().tolist()
+        self._csv.write(repr(t) + "," + ",".join(map(repr, out)) + "," + ",".join(map(repr, self.command)) + "\n")
+
+    # -- end -----------------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        """Counters (gateway and parser), final time and state."""
+        return {
+            "instance": self.vehicle.instance,
+            "sysid": self.sysid,
+            "name": self.vehicle.name,
+            "t": self.t,
+            "counters": dict(self.counters),
+            "parser": self.parser.counters.as_dict(),
+            "ignored_messages": {str(k): v for k, v in sorted(self.parser.ignored.items())},
+            "state": dict(zip(OUTPUT_NAMES, self.plant.outputs_view().tolist())) if self.plant._fmu else {},
+        }
+
+    def close(self) -> None:
+        """Write the final telemetry row, flush and close files, free the FMU (idempotent)."""
+        if self._csv is not None:
+            if self.plant._fmu is not None and self.step_index % self._csv_every == 0:
+                self._write_row(self.t)
+            self._csv.close()
+            self._csv = None
+        if self.tlog is not None:
+            self.tlog.close()
+        self.plant.close()
+
+
+def _fmu_defaults(fmu_path: str | Path, names: tuple[str, ...]) -> dict[str, float]:
+    import fmpy
+
+    md = fmpy.read_model_description(str(fmu_path))
+    start = {v.name: v.start for v in md.modelVariables}
+    missing = [n for n in names if n not in start]
+    if missing:
+        raise ValueError(f"{fmu_path}: FMU has no parameter(s) {missing}")
+    return {n: float(start[n]) for n in names}

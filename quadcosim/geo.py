@@ -1,0 +1,129 @@
+"""Flat-earth NED ↔ geodetic conversion about a home point, and the ISA atmosphere.
+
+Both sides of the HIL link use this module: the gateway turns the plant's NED position into
+GPS-style latitude/longitude/altitude, the autopilot turns them back. The conversion is the
+flat-earth (local tangent plane) approximation: north and east distances scale latitude and
+longitude by the WGS-84 meridian and prime-vertical radii of curvature *at home*, and
+altitude is ``home.alt - z``. It is exactly invertible (so a round trip returns the same
+NED position to rounding) and accurate to better than 0.1 % of the distance within a few
+kilometres of home, far more than a formation scenario covers.
+
+Units: latitude and longitude in degrees, altitudes in metres above mean sea level, NED in
+metres; pressure in pascal, temperature in kelvin (converters to hPa and °C are given,
+because MAVLink carries those).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+#: WGS-84 semi-major axis [m] and first eccentricity squared.
+WGS84_A = 6378137.0
+WGS84_E2 = 6.69437999014e-3
+
+#: ISA sea-level pressure [Pa], temperature [K], troposphere lapse rate [K/m].
+ISA_P0 = 101325.0
+ISA_T0 = 288.15
+ISA_LAPSE = 0.0065
+#: g0·M / (R·L) for the ISA troposphere (dimensionless): p = p0·(T/T0)^ISA_EXPONENT.
+ISA_EXPONENT = 9.80665 * 0.0289644 / (8.3144598 * ISA_LAPSE)
+#: Air density at ISA sea level [kg/m³].
+ISA_RHO0 = 1.225
+
+
+@dataclass(frozen=True, slots=True)
+class Home:
+    """The geodetic origin of the NED frame.
+
+    Attributes
+    ----------
+    lat, lon : float
+        Latitude and longitude [deg], WGS-84.
+    alt : float
+        Altitude above mean sea level [m].
+    """
+
+    lat: float = 47.397742
+    lon: float = 8.545594
+    alt: float = 488.0
+
+    def __post_init__(self) -> None:
+        for name in ("lat", "lon", "alt"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"home.{name} must be finite, got {getattr(self, name)!r}")
+        if not -89.0 <= self.lat <= 89.0:
+            raise ValueError(f"home.lat must be within ±89° (flat earth is singular at the poles), got {self.lat}")
+        if not -180.0 <= self.lon <= 180.0:
+            raise ValueError(f"home.lon must be within ±180°, got {self.lon}")
+
+    @property
+    def metres_per_rad(self) -> tuple[float, float]:
+        """(north, east) metres per radian of latitude / longitude at home."""
+        phi = math.radians(self.lat)
+        s2 = math.sin(phi) ** 2
+        w = math.sqrt(1.0 - WGS84_E2 * s2)
+        r_meridian = WGS84_A * (1.0 - WGS84_E2) / (w * w * w)
+        r_prime = WGS84_A / w
+        return r_meridian, r_prime * math.cos(phi)
+
+
+DEFAULT_HOME = Home()
+
+
+def ned_to_geodetic(x: float, y: float, z: float, home: Home = DEFAULT_HOME) -> tuple[float, float, float]:
+    """NED position [m] about ``home`` → (lat [deg], lon [deg], alt [m AMSL]).
+
+    Examples
+    --------
+    >>> lat, lon, alt = ned_to_geodetic(0.0, 0.0, -10.0)
+    >>> (lat, lon, alt) == (DEFAULT_HOME.lat, DEFAULT_HOME.lon, 498.0)
+    True
+    """
+    rn, re = home.metres_per_rad
+    return home.lat + math.degrees(x / rn), home.lon + math.degrees(y / re), home.alt - z
+
+
+def geodetic_to_ned(lat: float, lon: float, alt: float, home: Home = DEFAULT_HOME) -> tuple[float, float, float]:
+    """(lat [deg], lon [deg], alt [m AMSL]) → NED position [m] about ``home``; inverse of :func:`ned_to_geodetic`."""
+    rn, re = home.metres_per_rad
+    dlon = (lon - home.lon + 180.0) % 360.0 - 180.0
+    return math.radians(lat - home.lat) * rn, math.radians(dlon) * re, home.alt - alt
+
+
+def isa_temperature(alt: float) -> float:
+    """ISA temperature [K] at geometric altitude ``alt`` [m AMSL] (troposphere, below 11 km)."""
+    return ISA_T0 - ISA_LAPSE * alt
+
+
+def isa_pressure(alt: float) -> float:
+    """ISA static pressure [Pa] at altitude ``alt`` [m AMSL] (troposphere, below 11 km).
+
+    Examples
+    --------
+    >>> round(isa_pressure(0.0), 3), round(isa_pressure(1000.0))
+    (101325.0, 89875)
+    """
+    return ISA_P0 * (isa_temperature(alt) / ISA_T0) ** ISA_EXPONENT
+
+
+def isa_density(alt: float) -> float:
+    """ISA air density [kg/m³] at altitude ``alt`` [m AMSL]."""
+    return ISA_RHO0 * (isa_temperature(alt) / ISA_T0) ** (ISA_EXPONENT - 1.0)
+
+
+def pressure_altitude(pressure: float) -> float:
+    """Altitude [m AMSL] at which the ISA pressure is ``pressure`` [Pa]; inverse of :func:`isa_pressure`."""
+    if not pressure > 0.0:
+        raise ValueError(f"pressure must be positive, got {pressure!r} Pa")
+    return (ISA_T0 / ISA_LAPSE) * (1.0 - (pressure / ISA_P0) ** (1.0 / ISA_EXPONENT))
+
+
+def pa_to_hpa(pressure: float) -> float:
+    """Pascal → hectopascal (the unit of HIL_SENSOR pressures)."""
+    return pressure * 0.01
+
+
+def kelvin_to_celsius(temperature: float) -> float:
+    """Kelvin → degrees Celsius (the unit of HIL_SENSOR temperature)."""
+    return temperature - 273.15

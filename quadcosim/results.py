@@ -1,0 +1,634 @@
+"""The results folder of a run: its layout, the per-vehicle telemetry merge, and loading it back.
+
+Layout (the project's DESIGN conventions)::
+
+    <root>/<scenario>_<YYYYmmdd-HHMMSS>/
+        scenario.toml                  the scenario as run (defaults filled in)
+        telemetry/<sysid>_<name>.csv   merged plant + controller telemetry, one row per plant sample
+        telemetry/units.json           unit of every telemetry column
+        mavlink/<sysid>_<name>.tlog    MAVLink log per vehicle
+        raw/<sysid>_<name>.plant.csv   what the gateway wrote (input of the merge)
+        raw/<sysid>_<name>.control.csv what the controller process wrote (input of the merge)
+        metrics.json                   see :mod:`quadcosim.metrics`
+        figures/*.png                  see :mod:`quadcosim.figures`
+        report.md                      see :mod:`quadcosim.report`
+        timing.json                    machine-dependent figures (the only file that differs between reruns)
+
+The merge joins the plant and control CSVs on simulation time. Both sides stamp rows with the
+same lockstep clock, whose resolution is the MAVLink ``time_usec`` microsecond, so rows are matched
+on ``round(t · 1e6)``: exact on that clock, and immune to the last-bit differences between, e.g.,
+``k · dt`` and ``time_usec / 1e6``.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import io
+import json
+import logging
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+TELEMETRY_DIR = "telemetry"
+MAVLINK_DIR = "mavlink"
+RAW_DIR = "raw"
+FIGURES_DIR = "figures"
+SCENARIO_FILE = "scenario.toml"
+METRICS_FILE = "metrics.json"
+TIMING_FILE = "timing.json"
+REPORT_FILE = "report.md"
+UNITS_FILE = "units.json"
+
+#: FMU outputs in the order the gateway writes them (DESIGN: "The plant FMU").
+PLANT_OUTPUTS: tuple[str, ...] = (
+    "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
+    "qw", "qx", "qy", "qz", "acc_x", "acc_y", "acc_z",
+    "omega_1", "omega_2", "omega_3", "omega_4", "on_ground",
+)
+#: Controller columns (DESIGN: "Results folder").
+CONTROL_COLUMNS: tuple[str, ...] = (
+    "x_ref", "y_ref", "z_ref", "phi_ref", "theta_ref", "psi_ref",
+    "U1", "U2", "U3", "U4", "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4",
+)
+#: The plant CSV's applied rotor commands keep their meaning under this prefix in the merged
+#: file, because ``omega_cmd_j`` there is the controller's command (DESIGN's telemetry columns).
+APPLIED_PREFIX = "omega_applied_"
+
+_UNITS: dict[str, str] = {
+    "t": "s",
+    "x": "m", "y": "m", "z": "m",
+    "vx": "m/s", "vy": "m/s", "vz": "m/s",
+    "phi": "rad", "theta": "rad", "psi": "rad",
+    "p": "rad/s", "q": "rad/s", "r": "rad/s",
+    "qw": "1", "qx": "1", "qy": "1", "qz": "1",
+    "acc_x": "m/s^2", "acc_y": "m/s^2", "acc_z": "m/s^2",
+    "on_ground": "1 (boolean)",
+    "U1": "N", "U2": "N", "U3": "N", "U4": "N*m",
+    "f_ext_x": "N", "f_ext_y": "N", "f_ext_z": "N",
+    "tau_ext_x": "N*m", "tau_ext_y": "N*m", "tau_ext_z": "N*m",
+    "wind_x": "m/s", "wind_y": "m/s", "wind_z": "m/s",
+    "mode": "text",
+}
+_UNIT_PATTERNS: tuple[tuple[re.Pattern[str], str], ...] = (
+    (re.compile(r"^omega(_cmd|_applied)?_\d+$"), "rad/s"),
+    (re.compile(r"^(x|y|z)_ref$"), "m"),
+    (re.compile(r"^v(x|y|z)_ref$"), "m/s"),
+    (re.compile(r"^(phi|theta|psi)_ref$"), "rad"),
+)
+
+_TELEMETRY_NAME = re.compile(r"^(?P<sysid>\d+)_(?P<name>.+)\.csv$")
+
+
+class ResultsError(RuntimeError):
+    """A results folder or one of its files is unusable; the message names the file and the fix."""
+
+
+# --------------------------------------------------------------------------------------------
+# layout
+
+
+def run_folder_name(scenario_name: str, when: _dt.datetime) -> str:
+    """``<scenario>_<YYYYmmdd-HHMMSS>``; characters unsafe in file names become ``-``."""
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", scenario_name).strip("-") or "run"
+    return f"{safe}_{when.strftime('%Y%m%d-%H%M%S')}"
+
+
+def create_run_folder(root: str | Path, scenario_name: str, when: _dt.datetime | None = None) -> Path:
+    """Create and return a fresh run folder under ``root`` with its subfolders.
+
+    If the name is taken (two runs in the same second), ``-2``, ``-3`` … is appended.
+    """
+    root = Path(root)
+    when = when or _dt.datetime.now()
+    base = run_folder_name(scenario_name, when)
+    folder = root / base
+    n = 2
+    while folder.exists():
+        folder = root / f"{base}-{n}"
+        n += 1
+    for sub in (TELEMETRY_DIR, MAVLINK_DIR, RAW_DIR, FIGURES_DIR):
+        (folder / sub).mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def vehicle_stem(sysid: int, name: str) -> str:
+    """``<sysid>_<name>``, the stem of every per-vehicle file."""
+    if sysid < 1:
+        raise ValueError(f"sysid must be >= 1 (vehicle i has sysid i + 1), got {sysid}")
+    return f"{sysid}_{name}"
+
+
+def telemetry_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """``telemetry/<sysid>_<name>.csv`` of a run folder."""
+    return Path(folder) / TELEMETRY_DIR / f"{vehicle_stem(sysid, name)}.csv"
+
+
+def tlog_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """``mavlink/<sysid>_<name>.tlog`` of a run folder."""
+    return Path(folder) / MAVLINK_DIR / f"{vehicle_stem(sysid, name)}.tlog"
+
+
+def raw_plant_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """Where the gateway's plant CSV of a vehicle goes (input of :func:`merge_telemetry`)."""
+    return Path(folder) / RAW_DIR / f"{vehicle_stem(sysid, name)}.plant.csv"
+
+
+def raw_control_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """Where the controller process's CSV of a vehicle goes (input of :func:`merge_telemetry`)."""
+    return Path(folder) / RAW_DIR / f"{vehicle_stem(sysid, name)}.control.csv"
+
+
+# --------------------------------------------------------------------------------------------
+# deterministic number formatting
+
+
+def format_value(token: str) -> str:
+    """Canonical text of one CSV cell: full precision, the same on every run.
+
+    Integers stay integers, other numbers become the shortest text that reads back to the same
+    IEEE double (``repr``), booleans become ``1``/``0``, empty cells ``nan``; other text is kept.
+    """
+    tok = token.strip()
+    try:
+        value = float(tok)
+    except ValueError:
+        low = tok.lower()
+        if tok == "":
+            return "nan"
+        if low == "true":
+            return "1"
+        if low == "false":
+            return "0"
+        return tok
+    if tok.isdigit() or (tok[:1] in "+-" and tok[1:].isdigit()):
+        return str(int(tok))
+    return repr(value)
+
+
+def time_key(t: float) -> int:
+    """Join key of a sample time ``t`` [s]: integer microseconds of the simulation clock."""
+    return int(round(t * 1e6))
+
+
+# --------------------------------------------------------------------------------------------
+# merge
+
+
+@dataclass(frozen=True)
+class MergeStats:
+    """What the merge did.
+
+    Attributes
+    ----------
+    rows : rows written
+    unmatched_plant : plant rows with no control row at the same time (control cells ``nan``)
+    unmatched_control : control rows with no plant row at the same time (dropped)
+    bad_rows : malformed rows dropped (wrong cell count, unreadable time; e.g. a file cut by Ctrl-C)
+    duplicates : rows dropped because an earlier row had the same time
+    """
+
+    rows: int
+    unmatched_plant: int
+    unmatched_control: int
+    bad_rows: int
+    duplicates: int
+
+
+def _read_table(path: Path) -> tuple[list[str], dict[int, list[str]], list[int], int, int]:
+    """Header, rows by time key, keys in file order, bad row count, duplicate count."""
+    try:
+        with path.open(encoding="utf-8", newline="") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ResultsError(f"cannot read telemetry file {path}: {exc}") from exc
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise ResultsError(f"{path} is empty: it needs a header row starting with 't'") from None
+    if not header or header[0] != "t":
+        raise ResultsError(f"{path}: first column must be 't' (simulation time [s]), got {header[:1]}")
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})
+        raise ResultsError(f"{path}: duplicate column names {dup}; every column needs its own name")
+    rows: dict[int, list[str]] = {}
+    order: list[int] = []
+    bad = dups = 0
+    for row in reader:
+        if not row:
+            continue
+        if len(row) != len(header):
+            bad += 1
+            continue
+        try:
+            t = float(row[0])
+        except ValueError:
+            bad += 1
+            continue
+        if not math.isfinite(t):
+            bad += 1
+            continue
+        key = time_key(t)
+        if key in rows:
+            dups += 1
+            continue
+        rows[key] = [format_value(c) for c in row]
+        order.append(key)
+    if bad:
+        log.warning("%s: dropped %d malformed row(s)", path, bad)
+    if dups:
+        log.warning("%s: dropped %d row(s) repeating an earlier time", path, dups)
+    return header, rows, order, bad, dups
+
+
+def merged_columns(plant_header: Sequence[str], control_header: Sequence[str] | None) -> list[str]:
+    """Column order of a merged telemetry file.
+
+    ``t``, the plant's outputs (FMU names, in the plant file's order), the controller's columns
+    (references, ``U1..U4``, ``omega_cmd_j``, then any others such as ``mode``), and last the
+    plant's applied rotor commands renamed ``omega_applied_j``.
+    """
+    control_cols = [c for c in (control_header or [])[1:]]
+    plant_cols = list(plant_header[1:])
+    applied = [c for c in plant_cols if c.startswith("omega_cmd_")]
+    outputs = [c for c in plant_cols if not c.startswith("omega_cmd_")]
+    clash = sorted(set(outputs) & set(control_cols))
+    if clash:
+        raise ResultsError(
+            f"plant and control CSVs both have columns {clash}; a column may come from one side only"
+        )
+    return ["t", *outputs, *control_cols, *(APPLIED_PREFIX + c[len("omega_cmd_"):] for c in applied)]
+
+
+def merge_telemetry(plant_csv: str | Path, control_csv: str | Path | None, out_csv: str | Path) -> MergeStats:
+    """Join a vehicle's plant CSV and control CSV on time into its telemetry file.
+
+    Parameters
+    ----------
+    plant_csv : path
+        The gateway's file: ``t`` [s], every FMU output, then the applied ``omega_cmd_1..4`` [rad/s].
+    control_csv : path or None
+        The controller's file: ``t`` [s], the references tracked, ``U1..U4``, ``omega_cmd_1..4``,
+        and optionally a ``mode`` column. ``None`` (or a missing file) for a vehicle with no
+        control log: its control columns are then absent.
+    out_csv : path
+        Where the merged file goes (see :func:`merged_columns` for its columns).
+
+    Returns
+    -------
+    MergeStats
+
+    Notes
+    -----
+    One output row per plant row, in time order; rows are matched on integer microseconds of
+    ``t`` (see the module docstring). Plant rows without a control row get ``nan`` control cells;
+    control rows without a plant row are dropped. Numbers are rewritten canonically
+    (:func:`format_value`), so merging the same inputs twice gives byte-identical files.
+    """
+    p_header, p_rows, p_order, p_bad, p_dup = _read_table(Path(plant_csv))
+    c_header: list[str] | None = None
+    c_rows: dict[int, list[str]] = {}
+    c_bad = c_dup = 0
+    if control_csv is not None and Path(control_csv).exists():
+        c_header, c_rows, _, c_bad, c_dup = _read_table(Path(control_csv))
+    elif control_csv is not None:
+        log.info("control CSV %s does not exist; telemetry gets plant columns only", control_csv)
+    columns = merged_columns(p_header, c_header)
+
+    p_cols = p_header[1:]
+    p_out_idx = [i + 1 for i, c in enumerate(p_cols) if not c.startswith("omega_cmd_")]
+    p_app_idx = [i + 1 for i, c in enumerate(p_cols) if c.startswith("omega_cmd_")]
+    n_control = len(c_header) - 1 if c_header else 0
+    blank = ["nan"] * n_control
+
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(columns)
+    unmatched_plant = 0
+    for key in sorted(p_order):
+        prow = p_rows[key]
+        crow = c_rows.get(key)
+        if crow is None:
+            if c_header is not None:
+                unmatched_plant += 1
+            control_cells = blank
+        else:
+            control_cells = crow[1:]
+        writer.writerow([prow[0], *(prow[i] for i in p_out_idx), *control_cells, *(prow[i] for i in p_app_idx)])
+    unmatched_control = len(set(c_rows) - set(p_rows))
+    out_path = Path(out_csv)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with out_path.open("w", encoding="utf-8", newline="") as f:
+        f.write(out.getvalue())
+    if unmatched_plant or unmatched_control:
+        log.info(
+            "%s: %d plant row(s) without control, %d control row(s) without plant",
+            out_path, unmatched_plant, unmatched_control,
+        )
+    return MergeStats(
+        rows=len(p_order),
+        unmatched_plant=unmatched_plant,
+        unmatched_control=unmatched_control,
+        bad_rows=p_bad + c_bad,
+        duplicates=p_dup + c_dup,
+    )
+
+
+def unit_of(column: str) -> str:
+    """Unit of a telemetry column (SI; ``1`` dimensionless; ``?`` for a column this module does not know)."""
+    if column in _UNITS:
+        return _UNITS[column]
+    for pattern, unit in _UNIT_PATTERNS:
+        if pattern.match(column):
+            return unit
+    return "?"
+
+
+def write_units(telemetry_dir: str | Path, columns: Iterable[str] | None = None) -> Path:
+    """Write ``units.json`` (column → unit) for every column of the telemetry files in ``telemetry_dir``.
+
+    ``columns`` adds names not (yet) in any file. Keys are sorted so the file is the same on every run.
+    """
+    telemetry_dir = Path(telemetry_dir)
+    names: set[str] = set(columns or ())
+    for csv_path in sorted(telemetry_dir.glob("*.csv")):
+        with csv_path.open(encoding="utf-8", newline="") as f:
+            names.update(h.strip() for h in next(csv.reader(f), []))
+    units = {n: unit_of(n) for n in sorted(names)}
+    unknown = [n for n, u in units.items() if u == "?"]
+    if unknown:
+        log.warning("no unit known for telemetry column(s) %s; units.json says '?'", unknown)
+    path = telemetry_dir / UNITS_FILE
+    path.write_text(json.dumps(units, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# timing.json
+
+
+def write_timing(folder: str | Path, *, wall_time_s: float, sim_time_s: float, **extra: object) -> Path:
+    """Write ``timing.json``: the machine-dependent figures of a run, kept apart from ``metrics.json``.
+
+    Parameters
+    ----------
+    folder : run folder
+    wall_time_s : wall-clock duration of the flight [s]
+    sim_time_s : simulated duration [s]
+    **extra : further JSON-able figures (e.g. ``steps``, ``n_vehicles``, ``peak_rss_mb``)
+
+    The real-time factor is ``sim_time_s / wall_time_s`` (> 1: faster than real time).
+    """
+    if wall_time_s < 0 or sim_time_s < 0:
+        raise ValueError(f"wall_time_s and sim_time_s must be >= 0, got {wall_time_s}, {sim_time_s}")
+    data: dict[str, object] = {
+        "wall_time_s": float(wall_time_s),
+        "sim_time_s": float(sim_time_s),
+        "real_time_factor": float(sim_time_s / wall_time_s) if wall_time_s > 0 else None,
+    }
+    clash = sorted(set(extra) & set(data))
+    if clash:
+        raise ValueError(f"timing fields {clash} are computed here; do not pass them in **extra")
+    data.update(extra)
+    path = Path(folder) / TIMING_FILE
+    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# loading a run back
+
+
+@dataclass(frozen=True)
+class VehicleRun:
+    """The telemetry of one vehicle.
+
+    Attributes
+    ----------
+    sysid : MAVLink system id (vehicle index + 1)
+    name : vehicle name from the scenario
+    role : ``leader``, ``follower`` or ``obstacle``
+    data : column name → 1-D float array (text columns such as ``mode`` are in ``text``)
+    text : column name → tuple of strings
+    """
+
+    sysid: int
+    name: str
+    role: str
+    data: Mapping[str, np.ndarray]
+    text: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times [s]."""
+        return self.data["t"]
+
+    def has(self, *columns: str) -> bool:
+        """Whether every named numeric column is present."""
+        return all(c in self.data for c in columns)
+
+    def position(self) -> np.ndarray:
+        """(N, 3) positions, NED [m]."""
+        return np.column_stack([self.data["x"], self.data["y"], self.data["z"]])
+
+    def reference(self) -> np.ndarray | None:
+        """(N, 3) position references, NED [m], or None without reference columns."""
+        if not self.has("x_ref", "y_ref", "z_ref"):
+            return None
+        return np.column_stack([self.data["x_ref"], self.data["y_ref"], self.data["z_ref"]])
+
+
+@dataclass(frozen=True)
+class Run:
+    """A loaded results folder: its scenario (a plain dict from ``scenario.toml``) and vehicles."""
+
+    folder: Path
+    scenario: Mapping[str, object]
+    vehicles: tuple[VehicleRun, ...]
+
+    @property
+    def name(self) -> str:
+        """Scenario name, or the folder's name."""
+        return str(self.scenario.get("name") or self.folder.name)
+
+    def team(self) -> tuple[VehicleRun, ...]:
+        """Leader and followers, in sysid order."""
+        return tuple(v for v in self.vehicles if v.role != "obstacle")
+
+    def obstacles(self) -> tuple[VehicleRun, ...]:
+        """Moving-obstacle vehicles."""
+        return tuple(v for v in self.vehicles if v.role == "obstacle")
+
+    def leader(self) -> VehicleRun | None:
+        """The leader (the first vehicle with role ``leader``), or None."""
+        return next((v for v in self.vehicles if v.role == "leader"), None)
+
+    def vehicle(self, name: str) -> VehicleRun:
+        """The vehicle called ``name``; KeyError lists the names there are."""
+        for v in self.vehicles:
+            if v.name == name:
+                return v
+        raise KeyError(f"no vehicle {name!r} in run {self.folder}; vehicles: {[v.name for v in self.vehicles]}")
+
+
+def read_telemetry(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, tuple[str, ...]]]:
+    """Read one telemetry CSV into numeric columns (float arrays) and text columns."""
+    path = Path(path)
+    with path.open(encoding="utf-8", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if not header:
+            raise ResultsError(f"{path} is empty: a telemetry file starts with a header row")
+        rows = [r for r in reader if len(r) == len(header)]
+    data: dict[str, np.ndarray] = {}
+    text: dict[str, tuple[str, ...]] = {}
+    for j, name in enumerate(header):
+        cells = [r[j] for r in rows]
+        try:
+            data[name] = np.array([float(c) for c in cells], dtype=float)
+        except ValueError:
+            text[name] = tuple(cells)
+    if "t" not in data:
+        raise ResultsError(f"{path}: no numeric 't' column (simulation time [s])")
+    return data, text
+
+
+def read_scenario(folder: str | Path) -> dict[str, object]:
+    """The run's ``scenario.toml`` as a plain dict (``{}`` if the file is absent)."""
+    path = Path(folder) / SCENARIO_FILE
+    if not path.exists():
+        log.warning("%s has no %s; roles are guessed (sysid 1 = leader)", folder, SCENARIO_FILE)
+        return {}
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ResultsError(f"{path} is not valid TOML: {exc}") from exc
+
+
+def scenario_roles(scenario: Mapping[str, object]) -> dict[str, str]:
+    """Vehicle name → role (``leader``/``follower``/``obstacle``) read from a scenario dict.
+
+    Reads team vehicles from ``team.vehicles`` / ``vehicles`` / ``team`` (list of tables with
+    ``name`` and ``role``) and moving obstacles from ``moving_obstacles`` / ``obstacles.moving``.
+    """
+    roles: dict[str, str] = {}
+    for entry in _team_entries(scenario):
+        name = entry.get("name")
+        if isinstance(name, str):
+            roles[name] = str(entry.get("role", "follower"))
+    for entry in moving_obstacle_entries(scenario):
+        name = entry.get("name")
+        if isinstance(name, str):
+            roles[name] = "obstacle"
+    return roles
+
+
+def _team_entries(scenario: Mapping[str, object]) -> list[Mapping[str, object]]:
+    team = scenario.get("team")
+    candidates: list[object] = []
+    if isinstance(team, Mapping):
+        candidates.append(team.get("vehicles"))
+    candidates.extend([team, scenario.get("vehicles")])
+    for c in candidates:
+        if isinstance(c, list) and all(isinstance(e, Mapping) for e in c):
+            return list(c)
+    return []
+
+
+def moving_obstacle_entries(scenario: Mapping[str, object]) -> list[Mapping[str, object]]:
+    """The moving-obstacle tables of a scenario dict (``moving_obstacles`` or ``obstacles.moving``)."""
+    obstacles = scenario.get("obstacles")
+    for c in (scenario.get("moving_obstacles"), obstacles.get("moving") if isinstance(obstacles, Mapping) else None):
+        if isinstance(c, list):
+            return [e for e in c if isinstance(e, Mapping)]
+    return []
+
+
+def load_run(folder: str | Path) -> Run:
+    """Load a results folder: ``scenario.toml`` and every ``telemetry/<sysid>_<name>.csv``.
+
+    Roles come from the scenario; a vehicle the scenario does not name is the leader if its
+    sysid is 1 and a follower otherwise. A telemetry file without rows is left out (logged).
+    """
+    folder = Path(folder)
+    tdir = folder / TELEMETRY_DIR
+    if not tdir.is_dir():
+        raise ResultsError(f"{folder} is not a run folder: it has no {TELEMETRY_DIR}/ subfolder")
+    scenario = read_scenario(folder)
+    roles = scenario_roles(scenario)
+    found: list[tuple[int, str, Path]] = []
+    for p in tdir.glob("*.csv"):
+        m = _TELEMETRY_NAME.match(p.name)
+        if m:
+            found.append((int(m["sysid"]), m["name"], p))
+    if not found:
+        raise ResultsError(f"{tdir} holds no <sysid>_<name>.csv telemetry files")
+    vehicles = []
+    for sysid, name, p in sorted(found):
+        data, text = read_telemetry(p)
+        if len(data["t"]) == 0:
+            log.warning("%s has no rows (the run stopped before this vehicle flew); it is left out", p)
+            continue
+        role = roles.get(name, "leader" if sysid == 1 else "follower")
+        vehicles.append(VehicleRun(sysid=sysid, name=name, role=role, data=data, text=text))
+    return Run(folder=folder, scenario=scenario, vehicles=tuple(vehicles))
+
+
+def merge_run(folder: str | Path, vehicles: Sequence[tuple[int, str]] | None = None) -> dict[str, MergeStats]:
+    """Merge every vehicle's raw plant/control CSVs of a run folder and write ``units.json``.
+
+    Parameters
+    ----------
+    folder : run folder
+    vehicles : (sysid, name) pairs; by default every ``raw/<sysid>_<name>.plant.csv`` found.
+
+    Returns
+    -------
+    dict
+        ``<sysid>_<name>`` → :class:`MergeStats`. A vehicle without a plant CSV is skipped with a
+        warning (e.g. a run stopped before it flew).
+    """
+    folder = Path(folder)
+    if vehicles is None:
+        vehicles = []
+        for p in sorted((folder / RAW_DIR).glob("*.plant.csv")):
+            stem = p.name[: -len(".plant.csv")]
+            sysid, _, name = stem.partition("_")
+            if sysid.isdigit() and name:
+                vehicles.append((int(sysid), name))
+    stats: dict[str, MergeStats] = {}
+    for sysid, name in sorted(vehicles):
+        plant = raw_plant_path(folder, sysid, name)
+        if not plant.exists():
+            log.warning("no plant CSV for vehicle %s (%s); it has no telemetry", name, plant)
+            continue
+        stats[vehicle_stem(sysid, name)] = merge_telemetry(
+            plant, raw_control_path(folder, sysid, name), telemetry_path(folder, sysid, name)
+        )
+    write_units(folder / TELEMETRY_DIR, ["t", *PLANT_OUTPUTS, *CONTROL_COLUMNS])
+    return stats
+
+
+def finish_run(folder: str | Path, vehicles: Sequence[tuple[int, str]] | None = None) -> Path:
+    """Everything a run writes after the flight, except ``timing.json``: merged telemetry, units,
+    ``metrics.json``, figures and ``report.md``. Returns the report's path.
+
+    The runner calls this once the gateways and controller have stopped (also after Ctrl-C, on
+    whatever was recorded).
+    """
+    from quadcosim import metrics, report  # local: figures pull in matplotlib
+
+    folder = Path(folder)
+    merge_run(folder, vehicles)
+    run = load_run(folder)
+    metrics.write_metrics(run)
+    return report.write_report(run)

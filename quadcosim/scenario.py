@@ -1,0 +1,1014 @@
+"""The scenario schema: what a run flies, as frozen dataclasses, with its TOML loader and dumper.
+
+A scenario file is TOML. :func:`load_scenario` reads it and validates *everything* before
+returning: every problem found is collected and one :class:`ScenarioError` lists them all, each
+as ``field.path: what is wrong; allowed: ...``. :func:`dump_scenario` writes the scenario back
+with every default filled in (the results folder stores it as ``scenario.toml``); loading the
+dump gives an equal :class:`Scenario`.
+
+Frames and units: world NED (x north, y east, z down) [m]; the team flies at
+``formation.altitude`` metres above home (z = −altitude); times [s]; speeds [m/s]; forces [N]
+in NED; torques [N·m] in body FRD axes; angles in the file as noted per field. The schema, key by
+key with defaults, is documented in ``scenarios/README.md``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+MODES = ("lockstep", "realtime")
+CONTROLLERS = ("anfis", "backstepping")
+STARTS = ("hover", "ground")
+ROLES = ("leader", "follower")
+SHAPES = ("triangle", "line", "custom")
+FRAMES = ("world", "leader_heading")
+PATH_KINDS = ("waypoints", "straight")
+SIDE_RULES = ("away", "left", "right")
+TIE_SIDES = ("left", "right")
+DISTURBANCE_KINDS = ("impulse", "step")
+
+#: Initial-state parameters of the FMU: set from the scenario's start state, never overridden.
+_INITIAL_STATE = ("x0", "y0", "z0", "phi0", "theta0", "psi0", "vx0", "vy0", "vz0", "p0", "q0", "r0", "omega0")
+#: Fallback list of plant parameters (the FMU's declaration is used when it imports).
+_FALLBACK_PLANT_PARAMETERS = ("m", "Ixx", "Iyy", "Izz", "l", "b", "d", "Jr", "g", "tau_motor", "omega_max")
+
+
+def plant_parameters() -> tuple[str, ...]:
+    """Plant parameters a scenario may override per vehicle: the FMU's declared parameters
+    except its initial state (SI units, FMU names)."""
+    try:
+        from quadcosim.fmu.variables import PARAMETERS
+    except ImportError:  # pragma: no cover - plant package missing
+        return _FALLBACK_PLANT_PARAMETERS
+    return tuple(n for n in PARAMETERS if n not in _INITIAL_STATE)
+
+
+DEFAULT_EPOCH = _dt.datetime(2024, 1, 1, tzinfo=_dt.timezone.utc)
+_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+
+
+class ScenarioError(ValueError):
+    """A scenario is invalid. ``errors`` lists every problem as ``field.path: problem; allowed: ...``."""
+
+    def __init__(self, errors: list[str], source: str = "scenario") -> None:
+        self.errors = list(errors)
+        self.source = source
+        lines = "\n".join(f"  - {e}" for e in self.errors)
+        super().__init__(f"{source}: {len(self.errors)} error(s)\n{lines}")
+
+
+# --------------------------------------------------------------------------------------------
+# Schema
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Home:
+    """Geodetic origin of the NED frame (flat-earth conversion about it).
+
+    lat, lon : degrees (WGS-84); alt : metres above mean sea level.
+    """
+
+    lat: float = 47.397742
+    lon: float = 8.545594
+    alt: float = 488.0
+
+
+@dataclass(frozen=True)
+class TeamVehicle:
+    """One member of the formation team.
+
+    Attributes
+    ----------
+    name : str
+        Unique name (letters, digits, ``_ . -``), used in result file names.
+    role : str
+        ``leader`` (exactly one) or ``follower``.
+    position : (x, y, z)
+        Start position, NED [m]. In the file ``[x, y]`` or ``[x, y, z]``; z defaults to
+        −formation.altitude for ``start = "hover"`` and 0 (on the ground) for ``"ground"``.
+    yaw : float
+        Start heading ψ [rad].
+    vehicle : str
+        Vehicle definition (e.g. ``"os4"``): the plant's true and the autopilot's nominal parameters.
+    plant : tuple of (name, value)
+        Overrides of the plant's parameters only (robustness studies), SI units, e.g. ``m = 0.6``.
+        The autopilot keeps the nominal values of ``vehicle``.
+    """
+
+    name: str
+    role: str
+    position: Vec3
+    yaw: float = 0.0
+    vehicle: str = "os4"
+    plant: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class Formation:
+    """The team's formation.
+
+    Attributes
+    ----------
+    shape : str
+        Cruise shape: ``triangle`` (followers alternately right and left behind the leader),
+        ``line`` (single file along the path) or ``custom`` (``offsets`` required).
+    offsets : tuple of (x, y, z)
+        Offset of each follower from the leader [m], in team order of the followers, in
+        ``frame``. Default for ``triangle``: follower k (0-based) at (−a, +a, 0) for even k and
+        (−a, −a, 0) for odd k, a = spacing·(k//2 + 1): the paper's follower 1 at (−5, +5),
+        follower 2 at (−5, −5). Not allowed for ``line``.
+    spacing : float
+        Triangle leg [m] along x and y (paper: 5 m).
+    frame : str
+        ``world`` (offsets in NED, the paper's choice) or ``leader_heading`` (x along the
+        leader's path heading, y to its right).
+    altitude : float
+        Formation altitude above home [m] (z = −altitude).
+    line_spacing : float
+        Distance along the path between successive vehicles in the line formation [m].
+    transition_time : float
+        Shortest shape transition [s]; the planner lengthens it to respect the velocity limit.
+    join_time : float
+        Time for followers to move from their start positions into their slots [s].
+    """
+
+    shape: str = "triangle"
+    offsets: tuple[Vec3, ...] = ()
+    spacing: float = 5.0
+    frame: str = "world"
+    altitude: float = 10.0
+    line_spacing: float = 10.0
+    transition_time: float = 8.0
+    join_time: float = 15.0
+
+
+@dataclass(frozen=True)
+class LeaderPath:
+    """The leader's path, in the horizontal plane at the formation altitude.
+
+    Attributes
+    ----------
+    kind : str
+        ``waypoints`` (polyline through ``waypoints``) or ``straight`` (``length`` metres along
+        ``heading`` from the leader's start).
+    waypoints : tuple of (x, y)
+        NED [m]. The path starts at the leader's start position; a first waypoint there may be
+        given or left out.
+    heading : float
+        For ``straight``: direction of travel [deg], clockwise from north (x).
+    length : float
+        For ``straight``: path length [m].
+    speed : float
+        Cruise speed along the path [m/s] (≤ velocity_limit).
+    velocity_limit : float
+        Limit of each velocity component of every reference [m/s] (paper: 2 m/s).
+    acceleration : float
+        Peak tangential acceleration of the speed profile [m/s²].
+    corner_radius : float
+        Radius of the arcs that round the polyline's corners and join a bypass to the path [m].
+    start_time : float
+        The leader holds its start position until this time [s].
+    """
+
+    kind: str = "waypoints"
+    waypoints: tuple[Vec2, ...] = ()
+    heading: float = 0.0
+    length: float = 0.0
+    speed: float = 1.5
+    velocity_limit: float = 2.0
+    acceleration: float = 0.3
+    corner_radius: float = 5.0
+    start_time: float = 0.0
+
+
+@dataclass(frozen=True)
+class StationaryObstacle:
+    """A rectangle in the horizontal plane: x_min..x_max, y_min..y_max NED [m].
+
+    height : float or None
+        Top of the obstacle above home [m]; None means taller than any flight.
+    """
+
+    name: str
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    height: float | None = None
+
+
+@dataclass(frozen=True)
+class MovingObstacle:
+    """A UAV flown along a scripted path by its own small autopilot; the team sees only its broadcasts.
+
+    Attributes
+    ----------
+    name : str
+        Unique name among all vehicles.
+    vehicle : str
+        Vehicle definition.
+    waypoints : tuple of (x, y)
+        Its path, NED [m]; it starts hovering at the first one.
+    speed : float
+        Cruise speed along its path [m/s].
+    altitude : float
+        Flight altitude above home [m]; defaults to the formation altitude.
+    start_time : float
+        It hovers at its first waypoint until this time [s].
+    broadcast_rate : float
+        Rate of its GLOBAL_POSITION_INT broadcasts [Hz] (≥ 10).
+    plant : tuple of (name, value)
+        Plant parameter overrides, as for team vehicles.
+    """
+
+    name: str
+    waypoints: tuple[Vec2, ...]
+    speed: float
+    altitude: float
+    vehicle: str = "os4"
+    start_time: float = 0.0
+    broadcast_rate: float = 10.0
+    plant: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class Avoidance:
+    """Obstacle avoidance settings.
+
+    Attributes
+    ----------
+    safety_radius : float
+        Radius of the leader's safety zone [m]; a stationary obstacle is detected when it enters it.
+    protected_distance : float
+        Distance every team member keeps from moving obstacles [m].
+    safety_distance : float
+        δ_d: margin added to the obstacle's circumscribed radius for the bypass arc [m].
+    side_rule : str
+        ``away``: bypass on the side of the path away from the obstacle's centre (fewest
+        metres of detour); ``left`` / ``right``: always that side (seen along the path).
+    tie_side : str
+        With ``away``, the side taken when the path runs through the centre.
+    member_distance : float
+        Smallest distance between team members the formation geometry must keep [m].
+    horizon : float
+        Look-ahead of the moving-obstacle conflict prediction [s].
+    margin : float
+        Extra distance on top of protected_distance kept by the evasion plan [m] (covers
+        estimation lag and tracking error).
+    max_offset : float
+        Largest lateral evasion offset of the team [m].
+    offset_rate : float
+        Largest rate of the lateral evasion offset [m/s].
+    """
+
+    safety_radius: float = 20.0
+    protected_distance: float = 10.0
+    safety_distance: float = 5.0
+    side_rule: str = "away"
+    tie_side: str = "right"
+    member_distance: float = 5.0
+    horizon: float = 40.0
+    margin: float = 1.5
+    max_offset: float = 30.0
+    offset_rate: float = 1.0
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An external force/torque event on one vehicle.
+
+    Attributes
+    ----------
+    vehicle : str
+        Name of a team vehicle or moving obstacle.
+    kind : str
+        ``impulse`` (a short pulse of ``duration``) or ``step`` (held from ``time`` for
+        ``duration``, default to the end of the run: inf).
+    time : float
+        Start [s].
+    duration : float
+        Length [s] (impulse default 0.1 s).
+    force : (fx, fy, fz)
+        Force, NED [N].
+    torque : (tx, ty, tz)
+        Torque, body FRD [N·m].
+    """
+
+    vehicle: str
+    kind: str
+    time: float
+    duration: float
+    force: Vec3 = (0.0, 0.0, 0.0)
+    torque: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Wind: constant NED velocity [m/s] plus gusts (first-order random process per axis).
+
+    gust_std : standard deviation of the gust velocity [m/s] (0 = no gusts).
+    gust_tau : correlation time of the gusts [s].
+    """
+
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    gust_std: float = 0.0
+    gust_tau: float = 2.0
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Sensor models: noise on or off, and the seed of their generator."""
+
+    noise: bool = False
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Results:
+    """Results folder settings: telemetry written every ``decimation``-th control step."""
+
+    decimation: int = 1
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole run. Top-level scalars: see the module docstring and ``scenarios/README.md``.
+
+    Attributes
+    ----------
+    name, description : str
+    duration : float
+        Simulated time [s].
+    dt : float
+        Exchange (control and plant communication) step [s].
+    mode : str
+        ``lockstep`` or ``realtime``.
+    speed : float
+        Real-time speed factor (realtime mode).
+    controller : str
+        Inner loop: ``anfis`` or ``backstepping``.
+    seed : int
+        Seed of every random generator of the run.
+    epoch : datetime
+        Wall-clock date of simulation time 0, for tlog stamps (aware, UTC).
+    start : str
+        ``hover`` (in flight at the formation altitude) or ``ground`` (armed and taken off by the run).
+    """
+
+    name: str
+    duration: float
+    team: tuple[TeamVehicle, ...]
+    description: str = ""
+    dt: float = 0.004
+    mode: str = "lockstep"
+    speed: float = 1.0
+    controller: str = "anfis"
+    seed: int = 0
+    epoch: _dt.datetime = DEFAULT_EPOCH
+    start: str = "hover"
+    home: Home = field(default_factory=Home)
+    formation: Formation = field(default_factory=Formation)
+    path: LeaderPath = field(default_factory=LeaderPath)
+    obstacles: tuple[StationaryObstacle, ...] = ()
+    moving_obstacles: tuple[MovingObstacle, ...] = ()
+    avoidance: Avoidance = field(default_factory=Avoidance)
+    disturbances: tuple[Disturbance, ...] = ()
+    wind: Wind = field(default_factory=Wind)
+    sensors: Sensors = field(default_factory=Sensors)
+    results: Results = field(default_factory=Results)
+
+    # ---- conveniences for the runner and planner ----
+    @property
+    def leader_index(self) -> int:
+        """Index of the leader in ``team``."""
+        return next(i for i, v in enumerate(self.team) if v.role == "leader")
+
+    @property
+    def follower_indices(self) -> tuple[int, ...]:
+        """Indices of the followers in ``team``, in file order (the order of ``formation.offsets``)."""
+        return tuple(i for i, v in enumerate(self.team) if v.role == "follower")
+
+    @property
+    def vehicles(self) -> tuple[TeamVehicle | MovingObstacle, ...]:
+        """Every simulated vehicle, team first then moving obstacles; vehicle i has system id i + 1."""
+        return tuple(self.team) + tuple(self.moving_obstacles)
+
+    @property
+    def epoch_unix(self) -> float:
+        """``epoch`` as seconds since 1970-01-01 UTC."""
+        return self.epoch.timestamp()
+
+    @property
+    def steps(self) -> int:
+        """Number of exchange steps in the run."""
+        return int(round(self.duration / self.dt))
+
+    def summary(self) -> str:
+        """One line: name, duration, vehicles, obstacles."""
+        return (
+            f"{self.name}: {self.duration:g} s at dt {self.dt * 1e3:g} ms, {self.mode}, "
+            f"{self.controller} inner loop, team of {len(self.team)} ({self.formation.shape}, "
+            f"{self.formation.frame} frame), {len(self.obstacles)} stationary and "
+            f"{len(self.moving_obstacles)} moving obstacle(s), {len(self.disturbances)} disturbance(s), "
+            f"start {self.start}"
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Reading with error collection
+# --------------------------------------------------------------------------------------------
+
+_MISSING = object()
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+class _Reader:
+    """Takes typed values out of one TOML table, recording every problem under its field path."""
+
+    def __init__(self, table: object, path: str, errors: list[str]) -> None:
+        self.path = path
+        self.errors = errors
+        self.ok = isinstance(table, dict)
+        if not self.ok:
+            self.error(path, f"must be a table, got {_type_name(table)}", "a TOML table [..]")
+            table = {}
+        self.table: dict[str, Any] = dict(table)  # type: ignore[arg-type]
+        self.known: list[str] = []
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def error(self, where: str, what: str, allowed: str) -> None:
+        self.errors.append(f"{where}: {what}; allowed: {allowed}")
+
+    def raw(self, name: str, default: object = _MISSING) -> object:
+        self.known.append(name)
+        if name in self.table:
+            return self.table[name]
+        if default is _MISSING:
+            return _MISSING
+        return default
+
+    def has(self, name: str) -> bool:
+        return name in self.table
+
+    def required_missing(self, name: str, allowed: str) -> None:
+        self.error(self.key(name), "is required but missing", allowed)
+
+    def number(
+        self,
+        name: str,
+        default: object = _MISSING,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        hi_open: bool = False,
+        unit: str = "",
+    ) -> float:
+        allowed = _range_text(lo, hi, lo_open, hi_open, unit)
+        v = self.raw(name, default)
+        if v is _MISSING:
+            self.required_missing(name, allowed)
+            return math.nan
+        if v is None:
+            return v  # type: ignore[return-value]  # optional field left out
+        if not _is_number(v):
+            self.error(self.key(name), f"must be a number, got {_type_name(v)} {v!r}", allowed)
+            return math.nan
+        v = float(v)
+        if math.isnan(v) or not _in_range(v, lo, hi, lo_open, hi_open):
+            self.error(self.key(name), f"{v!r} is out of range", allowed)
+        return v
+
+    def integer(self, name: str, default: object = _MISSING, lo: int | None = None) -> int:
+        allowed = "an integer" + (f" >= {lo}" if lo is not None else "")
+        v = self.raw(name, default)
+        if v is _MISSING:
+            self.required_missing(name, allowed)
+            return 0
+        if not isinstance(v, int) or isinstance(v, bool):
+            self.error(self.key(name), f"must be an integer, got {_type_name(v)} {v!r}", allowed)
+            return 0
+        if lo is not None and v < lo:
+            self.error(self.key(name), f"{v!r} is out of range", allowed)
+        return v
+
+    def boolean(self, name: str, default: object = _MISSING) -> bool:
+        v = self.raw(name, default)
+        if v is _MISSING:
+            self.required_missing(name, "true or false")
+            return False
+        if not isinstance(v, bool):
+            self.error(self.key(name), f"must be true or false, got {_type_name(v)} {v!r}", "true or false")
+            return False
+        return v
+
+    def string(self, name: str, default: object = _MISSING, choices: tuple[str, ...] | None = None,
+               allowed: str = "a string") -> str:
+        if choices:
+            allowed = ", ".join(choices)
+        v = self.raw(name, default)
+        if v is _MISSING:
+            self.required_missing(name, allowed)
+            return ""
+        if not isinstance(v, str):
+            self.error(self.key(name), f"must be a string, got {_type_name(v)} {v!r}", allowed)
+            return ""
+        if choices and v not in choices:
+            self.error(self.key(name), f"{v!r} is not allowed", allowed)
+        return v
+
+    def vector(self, name: str, sizes: tuple[int, ...], default: object = _MISSING, where: str | None = None,
+               value: object = _MISSING) -> tuple[float, ...] | None:
+        where = where or self.key(name)
+        allowed = " or ".join(f"a list of {n} numbers" for n in sizes)
+        v = self.raw(name, default) if value is _MISSING else value
+        if v is _MISSING:
+            self.error(where, "is required but missing", allowed)
+            return None
+        if not isinstance(v, (list, tuple)) or len(v) not in sizes or not all(_is_number(e) for e in v):
+            self.error(where, f"must be {allowed}, got {v!r}", allowed)
+            return None
+        out = tuple(float(e) for e in v)
+        if not all(math.isfinite(e) for e in out):
+            self.error(where, f"{v!r} is not finite", "finite numbers")
+        return out
+
+    def table_of(self, name: str) -> object:
+        return self.raw(name, {})
+
+    def list_of_tables(self, name: str) -> list[tuple[str, object]]:
+        v = self.raw(name, [])
+        if not isinstance(v, list):
+            self.error(self.key(name), f"must be an array of tables [[{name}]], got {_type_name(v)}",
+                       f"[[{self.key(name)}]] tables")
+            return []
+        return [(f"{self.key(name)}[{i}]", item) for i, item in enumerate(v)]
+
+    def finish(self) -> None:
+        """Report keys nobody asked for."""
+        for k in self.table:
+            if k not in self.known:
+                self.error(self.key(k), "unknown key", ", ".join(self.known) or "(no keys)")
+
+
+def _type_name(v: object) -> str:
+    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "array",
+            dict: "table"}.get(type(v), type(v).__name__)
+
+
+def _in_range(v: float, lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> bool:
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        return False
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        return False
+    return True
+
+
+def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool, unit: str) -> str:
+    u = f" {unit}" if unit else ""
+    if lo is None and hi is None:
+        return f"a finite number{u}"
+    if hi is None:
+        return f"a number {'>' if lo_open else '>='} {lo:g}{u}"
+    if lo is None:
+        return f"a number {'<' if hi_open else '<='} {hi:g}{u}"
+    return f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{u}"
+
+
+def known_vehicle_definitions() -> tuple[str, ...]:
+    """Names a scenario may use as ``vehicle``: the definitions in ``scenarios/vehicles/*.toml``."""
+    try:
+        from quadcosim.vehicle import packaged_vehicles
+
+        names = tuple(packaged_vehicles())
+    except (ImportError, OSError):  # pragma: no cover - data package missing
+        names = ()
+    return names or ("os4",)
+
+
+def _plant(r: _Reader, name: str) -> tuple[tuple[str, float], ...]:
+    sub = _Reader(r.table_of(name), r.key(name), r.errors)
+    allowed = plant_parameters()
+    out = []
+    for key in sub.table:
+        if key not in allowed:
+            continue
+        out.append((key, sub.number(key, lo=0.0, unit="(SI)")))
+    sub.known.extend(allowed)
+    sub.finish()
+    return tuple(sorted(out))
+
+
+def _vehicle_ref(r: _Reader, known: tuple[str, ...]) -> str:
+    v = r.string("vehicle", "os4", allowed=", ".join(known))
+    if isinstance(v, str) and v and v not in known:
+        r.error(r.key("vehicle"), f"unknown vehicle definition {v!r}", ", ".join(known))
+    return v
+
+
+def _check_name(r: _Reader, name: str) -> None:
+    if name and not _NAME_RE.match(name):
+        r.error(r.key("name"), f"{name!r} is not a valid name", "letters, digits, '_', '.', '-' (no spaces)")
+
+
+def _waypoints(r: _Reader, name: str, min_count: int, required: bool) -> tuple[Vec2, ...]:
+    v = r.raw(name, _MISSING if required else [])
+    allowed = f"a list of at least {min_count} [x, y] pairs (NED m)"
+    if v is _MISSING:
+        r.required_missing(name, allowed)
+        return ()
+    if not isinstance(v, list):
+        r.error(r.key(name), f"must be a list of [x, y] pairs, got {_type_name(v)}", allowed)
+        return ()
+    out = []
+    for i, p in enumerate(v):
+        vec = r.vector(name, (2,), where=f"{r.key(name)}[{i}]", value=p)
+        if vec is not None:
+            out.append(vec)
+    if len(v) < min_count:
+        r.error(r.key(name), f"has {len(v)} point(s)", allowed)
+    return tuple(out)  # type: ignore[return-value]
+
+
+def _epoch(r: _Reader) -> _dt.datetime:
+    v = r.raw("epoch", DEFAULT_EPOCH)
+    allowed = "a TOML date-time or ISO 8601 string with a UTC offset, e.g. 2024-01-01T00:00:00Z"
+    if isinstance(v, str):
+        try:
+            v = _dt.datetime.fromisoformat(v.replace("Z", "+00:00"))
+        except ValueError:
+            r.error("epoch", f"{v!r} is not a date-time", allowed)
+            return DEFAULT_EPOCH
+    if not isinstance(v, _dt.datetime):
+        r.error("epoch", f"must be a date-time, got {_type_name(v)} {v!r}", allowed)
+        return DEFAULT_EPOCH
+    if v.tzinfo is None:
+        r.error("epoch", f"{v.isoformat()} has no UTC offset", allowed)
+        return DEFAULT_EPOCH
+    return v.astimezone(_dt.timezone.utc)
+
+
+def default_triangle_offsets(n_followers: int, spacing: float) -> tuple[Vec3, ...]:
+    """The V of followers behind the leader: k-th at (−a, ±a, 0), a = spacing·(k//2 + 1).
+
+    Even k go to the +y side (east, the paper's follower 1 at (−5, +5)), odd k to −y.
+    """
+    out = []
+    for k in range(n_followers):
+        a = spacing * (k // 2 + 1)
+        out.append((-a, a if k % 2 == 0 else -a, 0.0))
+    return tuple(out)
+
+
+def _parse(raw: Mapping[str, Any], errors: list[str]) -> Scenario | None:
+    r = _Reader(raw, "", errors)
+    known_defs = known_vehicle_definitions()
+
+    name = r.string("name")
+    _check_name(r, name)
+    description = r.string("description", "")
+    duration = r.number("duration", lo=0.0, lo_open=True, hi=86400.0, unit="s")
+    dt = r.number("dt", 0.004, lo=1e-4, hi=0.1, unit="s")
+    mode = r.string("mode", "lockstep", MODES)
+    speed = r.number("speed", 1.0, lo=0.0, lo_open=True, hi=1000.0, unit="(real-time factor)")
+    controller = r.string("controller", "anfis", CONTROLLERS)
+    seed = r.integer("seed", 0, lo=0)
+    epoch = _epoch(r)
+    start = r.string("start", "hover", STARTS)
+    if math.isfinite(duration) and math.isfinite(dt) and duration > 0 and dt > 0 and dt > duration:
+        r.error("dt", f"{dt!r} s is longer than duration {duration!r} s", "dt <= duration")
+
+    h = _Reader(r.table_of("home"), "home", errors)
+    home = Home(
+        lat=h.number("lat", Home.lat, lo=-90.0, hi=90.0, unit="deg"),
+        lon=h.number("lon", Home.lon, lo=-180.0, hi=180.0, unit="deg"),
+        alt=h.number("alt", Home.alt, lo=-500.0, hi=9000.0, unit="m AMSL"),
+    )
+    h.finish()
+
+    # formation before team: the team's default z needs the altitude
+    f = _Reader(r.table_of("formation"), "formation", errors)
+    shape = f.string("shape", "triangle", SHAPES)
+    spacing = f.number("spacing", 5.0, lo=0.0, lo_open=True, unit="m")
+    frame = f.string("frame", "world", FRAMES)
+    altitude = f.number("altitude", 10.0, lo=0.0, lo_open=True, hi=1000.0, unit="m above home")
+    line_spacing = f.number("line_spacing", 10.0, lo=0.0, lo_open=True, unit="m")
+    transition_time = f.number("transition_time", 8.0, lo=0.0, lo_open=True, unit="s")
+    join_time = f.number("join_time", 15.0, lo=0.0, lo_open=True, unit="s")
+    raw_offsets = f.raw("offsets", None)
+    offsets: list[Vec3] = []
+    if raw_offsets is not None:
+        if shape == "line":
+            f.error("formation.offsets", "is not used by shape 'line' (followers keep line_spacing along the path)",
+                    "leave it out, or use shape 'triangle' or 'custom'")
+        elif not isinstance(raw_offsets, list):
+            f.error("formation.offsets", f"must be a list of [x, y] or [x, y, z], got {_type_name(raw_offsets)}",
+                    "one [x, y] or [x, y, z] per follower (m)")
+        else:
+            for i, o in enumerate(raw_offsets):
+                vec = f.vector("offsets", (2, 3), where=f"formation.offsets[{i}]", value=o)
+                if vec is not None:
+                    offsets.append((vec[0], vec[1], vec[2] if len(vec) == 3 else 0.0))
+    elif shape == "custom":
+        f.required_missing("offsets", "one [x, y] or [x, y, z] per follower (m) for shape 'custom'")
+    f.finish()
+
+    team: list[TeamVehicle] = []
+    names: dict[str, str] = {}
+    for where, item in r.list_of_tables("team"):
+        t = _Reader(item, where, errors)
+        vname = t.string("name")
+        _check_name(t, vname)
+        role = t.string("role", choices=ROLES)
+        default_z = 0.0 if start == "ground" else -altitude
+        pos = t.vector("position", (2, 3))
+        if pos is not None and len(pos) == 2:
+            pos = (pos[0], pos[1], default_z)
+        if pos is not None and start == "ground" and pos[2] != 0.0:
+            t.error(t.key("position"), f"z = {pos[2]!r} m but start is 'ground'", "z = 0 (or [x, y]) when start = 'ground'")
+        if pos is not None and pos[2] > 0.0:
+            t.error(t.key("position"), f"z = {pos[2]!r} m is below the ground (NED, z down)", "z <= 0")
+        yaw = t.number("yaw", 0.0, lo=-math.pi, hi=math.pi, unit="rad")
+        vdef = _vehicle_ref(t, known_defs)
+        plant = _plant(t, "plant")
+        t.finish()
+        if vname in names:
+            t.error(t.key("name"), f"duplicate name {vname!r} (also {names[vname]})", "a name used once")
+        elif vname:
+            names[vname] = where
+        team.append(TeamVehicle(vname, role, pos or (0.0, 0.0, 0.0), yaw, vdef, plant))  # type: ignore[arg-type]
+    if not team:
+        r.error("team", "no vehicles", "at least one [[team]] table with role = 'leader'")
+    leaders = [v.name for v in team if v.role == "leader"]
+    if team and len(leaders) != 1:
+        r.error("team", f"{len(leaders)} leaders ({', '.join(leaders) or 'none'})", "exactly one vehicle with role = 'leader'")
+    followers = [v for v in team if v.role == "follower"]
+    if shape in ("triangle", "custom"):
+        if raw_offsets is None and shape == "triangle" and math.isfinite(spacing):
+            offsets = list(default_triangle_offsets(len(followers), spacing))
+        elif isinstance(raw_offsets, list) and len(raw_offsets) != len(followers):
+            r.error("formation.offsets", f"{len(raw_offsets)} offsets for {len(followers)} follower(s)",
+                    "exactly one offset per follower, in team order")
+
+    p = _Reader(r.table_of("path"), "path", errors)
+    kind = p.string("kind", "waypoints", PATH_KINDS)
+    speed_path = p.number("speed", 1.5, lo=0.0, lo_open=True, unit="m/s")
+    vlimit = p.number("velocity_limit", 2.0, lo=0.0, lo_open=True, hi=20.0, unit="m/s")
+    accel = p.number("acceleration", 0.3, lo=0.0, lo_open=True, hi=10.0, unit="m/s^2")
+    corner = p.number("corner_radius", 5.0, lo=0.0, lo_open=True, unit="m")
+    start_time = p.number("start_time", 0.0, lo=0.0, unit="s")
+    if kind == "straight":
+        heading = p.number("heading", 0.0, lo=-360.0, hi=360.0, unit="deg")
+        length = p.number("length", lo=0.0, lo_open=True, unit="m")
+        if p.has("waypoints"):
+            p.error("path.waypoints", "is not used by kind 'straight'", "leave it out, or use kind 'waypoints'")
+        p.raw("waypoints")
+        waypoints: tuple[Vec2, ...] = ()
+    else:
+        waypoints = _waypoints(p, "waypoints", 1, required=True)
+        for k in ("heading", "length"):
+            if p.has(k):
+                p.error(f"path.{k}", "is only used by kind 'straight'", "leave it out, or use kind 'straight'")
+            p.raw(k)
+        heading, length = 0.0, 0.0
+    if math.isfinite(speed_path) and math.isfinite(vlimit) and speed_path > vlimit:
+        p.error("path.speed", f"{speed_path!r} m/s exceeds velocity_limit {vlimit!r} m/s",
+                f"a speed <= path.velocity_limit ({vlimit:g} m/s)")
+    p.finish()
+
+    obstacles: list[StationaryObstacle] = []
+    for where, item in r.list_of_tables("obstacles"):
+        o = _Reader(item, where, errors)
+        oname = o.string("name")
+        _check_name(o, oname)
+        box = [o.number(k, unit="m") for k in ("x_min", "x_max", "y_min", "y_max")]
+        height = o.number("height", None, lo=0.0, lo_open=True, unit="m above home")
+        for a, b_, axis in ((box[0], box[1], "x"), (box[2], box[3], "y")):
+            if math.isfinite(a) and math.isfinite(b_) and not a < b_:
+                o.error(o.key(f"{axis}_max"), f"{b_!r} is not greater than {axis}_min {a!r}", f"{axis}_max > {axis}_min")
+        o.finish()
+        if oname in names:
+            o.error(o.key("name"), f"duplicate name {oname!r} (also {names[oname]})", "a name used once")
+        elif oname:
+            names[oname] = where
+        obstacles.append(StationaryObstacle(oname, *box, height=height))
+
+    moving: list[MovingObstacle] = []
+    for where, item in r.list_of_tables("moving_obstacles"):
+        m = _Reader(item, where, errors)
+        mname = m.string("name")
+        _check_name(m, mname)
+        wps = _waypoints(m, "waypoints", 2, required=True)
+        mspeed = m.number("speed", lo=0.0, lo_open=True, hi=20.0, unit="m/s")
+        malt = m.number("altitude", altitude, lo=0.0, lo_open=True, hi=1000.0, unit="m above home")
+        vdef = _vehicle_ref(m, known_defs)
+        mstart = m.number("start_time", 0.0, lo=0.0, unit="s")
+        rate = m.number("broadcast_rate", 10.0, lo=10.0, hi=1000.0, unit="Hz")
+        plant = _plant(m, "plant")
+        m.finish()
+        if mname in names:
+            m.error(m.key("name"), f"duplicate name {mname!r} (also {names[mname]})", "a name used once")
+        elif mname:
+            names[mname] = where
+        moving.append(MovingObstacle(mname, wps, mspeed, malt, vdef, mstart, rate, plant))
+
+    a = _Reader(r.table_of("avoidance"), "avoidance", errors)
+    avoidance = Avoidance(
+        safety_radius=a.number("safety_radius", 20.0, lo=0.0, lo_open=True, unit="m"),
+        protected_distance=a.number("protected_distance", 10.0, lo=0.0, lo_open=True, unit="m"),
+        safety_distance=a.number("safety_distance", 5.0, lo=0.0, unit="m"),
+        side_rule=a.string("side_rule", "away", SIDE_RULES),
+        tie_side=a.string("tie_side", "right", TIE_SIDES),
+        member_distance=a.number("member_distance", 5.0, lo=0.0, lo_open=True, unit="m"),
+        horizon=a.number("horizon", 40.0, lo=0.0, lo_open=True, unit="s"),
+        margin=a.number("margin", 1.5, lo=0.0, unit="m"),
+        max_offset=a.number("max_offset", 30.0, lo=0.0, lo_open=True, unit="m"),
+        offset_rate=a.number("offset_rate", 1.0, lo=0.0, lo_open=True, unit="m/s"),
+    )
+    a.finish()
+    if math.isfinite(avoidance.offset_rate) and math.isfinite(vlimit) and avoidance.offset_rate > vlimit:
+        a.error("avoidance.offset_rate", f"{avoidance.offset_rate!r} m/s exceeds path.velocity_limit {vlimit!r}",
+                f"a rate <= {vlimit:g} m/s")
+
+    disturbances: list[Disturbance] = []
+    for where, item in r.list_of_tables("disturbances"):
+        d = _Reader(item, where, errors)
+        target = d.string("vehicle", allowed="the name of a team vehicle or moving obstacle")
+        all_vehicles = [v.name for v in team] + [m_.name for m_ in moving]
+        if target and target not in all_vehicles:
+            d.error(d.key("vehicle"), f"unknown vehicle {target!r}", ", ".join(all_vehicles) or "(no vehicles)")
+        dkind = d.string("kind", "impulse", DISTURBANCE_KINDS)
+        dtime = d.number("time", lo=0.0, unit="s")
+        if math.isfinite(dtime) and math.isfinite(duration) and dtime >= duration:
+            d.error(d.key("time"), f"{dtime!r} s is not before the end of the run ({duration!r} s)",
+                    f"a time in [0, {duration:g}) s")
+        ddur = d.number("duration", 0.1 if dkind != "step" else math.inf, lo=0.0, lo_open=True, unit="s")
+        force = d.vector("force", (3,), (0.0, 0.0, 0.0))
+        torque = d.vector("torque", (3,), (0.0, 0.0, 0.0))
+        d.finish()
+        disturbances.append(Disturbance(target, dkind, dtime, ddur, force or (0.0, 0.0, 0.0), torque or (0.0, 0.0, 0.0)))  # type: ignore[arg-type]
+
+    w = _Reader(r.table_of("wind"), "wind", errors)
+    wind = Wind(
+        velocity=w.vector("velocity", (3,), (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0),  # type: ignore[arg-type]
+        gust_std=w.number("gust_std", 0.0, lo=0.0, hi=50.0, unit="m/s"),
+        gust_tau=w.number("gust_tau", 2.0, lo=0.0, lo_open=True, unit="s"),
+    )
+    w.finish()
+
+    s = _Reader(r.table_of("sensors"), "sensors", errors)
+    sensors = Sensors(noise=s.boolean("noise", False), seed=s.integer("seed", seed, lo=0))
+    s.finish()
+
+    res = _Reader(r.table_of("results"), "results", errors)
+    results = Results(decimation=res.integer("decimation", 1, lo=1))
+    res.finish()
+    r.finish()
+
+    formation = Formation(shape, tuple(offsets) if shape != "line" else (), spacing, frame, altitude,
+                          line_spacing, transition_time, join_time)
+    path = LeaderPath(kind, waypoints, heading, length, speed_path, vlimit, accel, corner, start_time)
+    if not errors:
+        _check_geometry(team, formation, avoidance, errors)
+    if errors:
+        return None
+    return Scenario(
+        name=name, duration=duration, team=tuple(team), description=description, dt=dt, mode=mode,
+        speed=speed, controller=controller, seed=seed, epoch=epoch, start=start, home=home,
+        formation=formation, path=path, obstacles=tuple(obstacles), moving_obstacles=tuple(moving),
+        avoidance=avoidance, disturbances=tuple(disturbances), wind=wind, sensors=sensors, results=results,
+    )
+
+
+def _check_geometry(team: list[TeamVehicle], formation: Formation, avoidance: Avoidance, errors: list[str]) -> None:
+    """Formation slots must keep member_distance from each other and from the leader."""
+    if formation.shape == "line":
+        if formation.line_spacing < avoidance.member_distance:
+            errors.append(f"formation.line_spacing: {formation.line_spacing:g} m is below avoidance.member_distance "
+                          f"{avoidance.member_distance:g} m; allowed: a spacing >= {avoidance.member_distance:g} m")
+        return
+    slots = [(0.0, 0.0, 0.0), *formation.offsets]
+    labels = ["the leader", *[f"formation.offsets[{i}]" for i in range(len(formation.offsets))]]
+    for i in range(len(slots)):
+        for j in range(i + 1, len(slots)):
+            dist = math.dist(slots[i], slots[j])
+            if dist < avoidance.member_distance:
+                errors.append(f"{labels[j]}: {dist:.3g} m from {labels[i]}; allowed: slots at least "
+                              f"avoidance.member_distance = {avoidance.member_distance:g} m apart")
+    if formation.line_spacing < avoidance.member_distance:
+        errors.append(f"formation.line_spacing: {formation.line_spacing:g} m is below avoidance.member_distance "
+                      f"{avoidance.member_distance:g} m; allowed: a spacing >= {avoidance.member_distance:g} m")
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------------
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenario:
+    """Validate a decoded TOML document and return the Scenario.
+
+    Raises
+    ------
+    ScenarioError
+        Listing every problem found, each as ``field.path: problem; allowed: ...``.
+    """
+    errors: list[str] = []
+    scenario = _parse(data, errors)
+    if errors or scenario is None:
+        raise ScenarioError(errors, source)
+    return scenario
+
+
+def loads_scenario(text: str, source: str = "scenario") -> Scenario:
+    """Parse and validate scenario TOML text (see :func:`parse_scenario`)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError([f"(file): not valid TOML: {exc}; allowed: TOML 1.0 syntax"], source) from exc
+    return parse_scenario(data, source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, parse and validate a scenario file.
+
+    Raises
+    ------
+    ScenarioError
+        Listing every problem (also for a missing or unreadable file).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError([f"(file): cannot read {path}: {exc.strerror}; allowed: a readable TOML file"], str(path)) from exc
+    return loads_scenario(text, str(path))
+
+
+def _to_toml(value: object) -> object:
+    if is_dataclass(value):
+        out: dict[str, object] = {}
+        for f in fields(value):
+            v = getattr(value, f.name)
+            if v is None:
+                continue  # optional value left out (TOML has no null)
+            if f.name == "plant":
+                out[f.name] = {k: x for k, x in v}
+                continue
+            out[f.name] = _to_toml(v)
+        return out
+    if isinstance(value, tuple):
+        return [_to_toml(v) for v in value]
+    return value
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, object]:
+    """The scenario as plain TOML-ready data, every default filled in."""
+    data = _to_toml(scenario)
+    assert isinstance(data, dict)
+    if scenario.path.kind == "straight":
+        data["path"].pop("waypoints", None)  # type: ignore[union-attr]
+    else:
+        for k in ("heading", "length"):
+            data["path"].pop(k, None)  # type: ignore[union-attr]
+    if scenario.formation.shape == "line":
+        data["formation"].pop("offsets", None)  # type: ignore[union-attr]
+    return data
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """TOML text of the scenario with every default filled in; ``loads_scenario`` of it is equal."""
+    return tomli_w.dumps(scenario_to_dict(scenario))
+
+
+def replace_in(scenario: Scenario, **changes: object) -> Scenario:
+    """A copy of ``scenario`` with top-level fields changed, re-validated (e.g. ``controller='backstepping'``)."""
+    data = scenario_to_dict(scenario)
+    data.update(changes)
+    return parse_scenario(data, scenario.name)
+
+
+__all__ = [
+    "Avoidance", "Disturbance", "Formation", "Home", "LeaderPath", "MovingObstacle", "Results",
+    "Scenario", "ScenarioError", "Sensors", "StationaryObstacle", "TeamVehicle", "Wind",
+    "default_triangle_offsets", "dump_scenario", "known_vehicle_definitions", "load_scenario", "plant_parameters",
+    "loads_scenario", "parse_scenario", "replace_in", "scenario_to_dict",
+]
+
