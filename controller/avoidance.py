@@ -32,14 +32,19 @@ normal of the leader's path): with constant-velocity prediction over a horizon H
 to every obstacle within [0, H] is at least protected distance + margin. The planner moves the
 team's offset towards w smoothly (rate- and acceleration-limited, so references stay C¹).
 
-Guarantee (stated, and checked in tests on a kinematic team that tracks perfectly): if an
-obstacle keeps a constant velocity, if a conflict is seen at least t_react = |w|/rate + 2 s
-before the closest approach (the horizon covers this for closing speeds up to
-(H − t_react)⁻¹·range), and if the obstacle's predicted CPA is the binding one, then every member
-stays at least the protected distance from it. Shifting all members by one vector leaves the
-distances between members unchanged, so the formation's own spacing (validated ≥
-member_distance) is kept. With an obstacle that manoeuvres, the margin absorbs deviations up to
-margin metres over the reaction time; beyond that nothing is guaranteed.
+Guarantee (checked in tests on a kinematic team that tracks its references perfectly). Let
+D = protected distance + margin, and assume the obstacle keeps a constant velocity and its
+track is within ``margin`` of the truth. Suppose a conflict is first predicted at t_c (closest
+approach within the horizon H), the chosen offset is w*, and the offset filter needs t_r to
+settle on it (about |w*|/rate + 2/gain + rate/accel: 20.5 s for the 16.5 m that the paper's
+triangle needs against an obstacle on its path). If every member is then farther than
+D + v_c·t_r from the obstacle (v_c the closing speed), no member comes within the protected
+distance: until t_c + t_r by that range bound, and afterwards because w* clears the predicted
+closest approach. A conflict with closing speed v_c is first seen at a range of about v_c·H,
+so the condition holds whenever H > t_r + D/v_c (H = 40 s covers the paper's encounters).
+Shifting all members by one vector leaves the distances between members unchanged, so the
+formation's own spacing (validated ≥ member_distance) is kept. Nothing is guaranteed against
+an obstacle that manoeuvres by more than ``margin`` within t_r.
 """
 
 from __future__ import annotations
@@ -261,7 +266,12 @@ class ObstacleTrack:
 
     def add(self, t: float, position: Sequence[float]) -> bool:
         """Add a report at time t [s] of position NED (3,) [m]; returns False if ignored."""
-        p = np.asarray(position, dtype=float).reshape(3)
+        try:
+            p = np.asarray(position, dtype=float).reshape(3)
+            t = float(t)
+        except (TypeError, ValueError):
+            self.rejected += 1
+            return False
         if not (math.isfinite(t) and np.all(np.isfinite(p))):
             self.rejected += 1
             return False
@@ -377,6 +387,10 @@ def evasion_offset(
     return float(cand[int(np.argmin(score))])
 
 
+def _clip(x: float, bound: float) -> float:
+    return bound if x > bound else -bound if x < -bound else x
+
+
 class OffsetFilter:
     """Second-order, rate- and acceleration-limited follower of a target offset [m].
 
@@ -394,12 +408,12 @@ class OffsetFilter:
         """Advance by dt [s] towards ``target``; return (w [m], ẇ [m/s], ẅ [m/s²])."""
         if dt <= 0:
             return self.w, self.w_dot, self.w_ddot
-        wd_des = float(np.clip(self.gain * (target - self.w), -self.rate, self.rate))
-        # a second-order brake so the offset arrives without overshoot at its target
         err = target - self.w
-        brake = math.sqrt(2.0 * self.accel * abs(err)) * 0.9
-        wd_des = float(np.clip(wd_des, -brake, brake)) if abs(err) > 1e-9 else 0.0
-        self.w_ddot = float(np.clip((wd_des - self.w_dot) / self.tau, -self.accel, self.accel))
+        # the rate that still stops at the target with the acceleration limit (no overshoot)
+        brake = 0.9 * math.sqrt(2.0 * self.accel * abs(err))
+        cap = min(self.rate, brake)
+        wd_des = _clip(self.gain * err, cap)
+        self.w_ddot = _clip((wd_des - self.w_dot) / self.tau, self.accel)
         self.w_dot += self.w_ddot * dt
         self.w += self.w_dot * dt
         return self.w, self.w_dot, self.w_ddot

@@ -8,10 +8,12 @@ n·dt and its thrust and attitude reference are held in between.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from .backstepping import shape_problem
 from .mixer import MixerOutput, mix
 from .params import NominalParams
 from .position import PositionController
@@ -100,7 +102,15 @@ class Cascade:
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be a finite time step > 0 [s], got {dt!r}")
-        state.check_finite()
+        try:
+            finite = math.isfinite(
+                sum(state.position.tolist()) + sum(state.velocity.tolist())
+                + sum(state.euler.tolist()) + sum(state.rates.tolist()) + state.t
+            )
+        except (TypeError, AttributeError):
+            raise ValueError(shape_problem(state=state)) from None
+        if not finite:
+            state.check_finite()
         if self._count % self.outer_divisor == 0 or self._att_ref is None:
             self._u1, self._att_ref = self.position(state, ref, dt * self.outer_divisor)
         self._count += 1
@@ -125,3 +135,21 @@ def make_cascade(
     p = params if params is not None else NominalParams()
     inner = attitude if attitude is not None else BacksteppingAttitude(p)
     return Cascade(p, PositionController(p), inner, outer_divisor)
+
+
+def inner_loops() -> dict[str, Callable[[NominalParams], AttitudeController]]:
+    """Every available ``AttitudeController`` implementation by name, as factories of the nominal parameters.
+
+    ``"backstepping"`` always; ``"anfis"`` when the ANFIS controller and its trained systems
+    are installed.
+    """
+    from .attitude import BacksteppingAttitude
+
+    loops: dict = {"backstepping": BacksteppingAttitude}
+    try:
+        from .anfis_controller import AnfisAttitudeController, default_paths
+    except ImportError:
+        return loops
+    if all(path.exists() for path in default_paths()):
+        loops["anfis"] = lambda params: AnfisAttitudeController(params)
+    return loops

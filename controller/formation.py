@@ -91,12 +91,8 @@ def rigid_slot(leader: Triple, offset: Sequence[float], frame: str = "world", he
 def trail_slot(path: PathReference, t: float, lag: float) -> Triple:
     """Reference of a follower ``lag`` metres of arc length behind the leader on its path."""
     now: PathSample = path(t)
-    back = path.at_arc(now.s - lag, now.s_dot, _s_ddot(path, t))
+    back = path.at_arc(now.s - lag, now.s_dot, now.s_ddot)
     return back.position, back.velocity, back.acceleration
-
-
-def _s_ddot(path: PathReference, t: float) -> float:
-    return path.profile(t)[2]
 
 
 def smoothstep5(tau: float) -> tuple[float, float, float]:

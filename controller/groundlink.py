@@ -390,11 +390,11 @@ class GroundLink:
             self._on_setpoint(msg, now)
         elif kind == "MANUAL_CONTROL":
             manual, clamped = offboard.manual_from_message(msg)
+            self.manual_watch.on_sample(now)
+            outcome = self.commands.manual_input(manual)
             if clamped:
                 self.stats["manual_clamped"] += 1
                 self._refusal("manual control axis out of range: clamped to [-1000, 1000] (z 0..1000)")
-            self.manual_watch.on_sample(now)
-            outcome = self.commands.manual_input(manual)
             if not outcome.accepted:
                 self._refusal(f"manual control refused: {outcome.reason}")
         elif kind == "TIMESYNC":
@@ -464,21 +464,23 @@ class GroundLink:
         now = self.clock()
         self.mission.tick(now)
         if self.manual_watch.lost(now):
-            self._refusal("manual control lost: sticks centred")
             self.commands.manual_input(None)
+            self._refusal("manual control lost: sticks centred")
         snap = self.snapshot
         if snap is None:
             return
         action = self.offboard_failsafe.check(now, snap.main_mode, snap.sub_mode)
         if action == "hold":
             self._failsafe = True
-            self.statustext("offboard set-points lost: holding", mavlink.MAV_SEVERITY_CRITICAL)
-            if not self.commands.set_mode(MainMode.AUTO, AutoSubMode.LOITER).accepted:
+            if self.commands.set_mode(MainMode.AUTO, AutoSubMode.LOITER).accepted:
+                self.statustext("offboard set-points lost: holding", mavlink.MAV_SEVERITY_CRITICAL)
+            else:
                 self.offboard_failsafe.landed = True
                 self.commands.land()
+                self.statustext("offboard set-points lost: hold refused, landing", mavlink.MAV_SEVERITY_CRITICAL)
         elif action == "land":
-            self.statustext("offboard set-points lost: landing", mavlink.MAV_SEVERITY_CRITICAL)
             self.commands.land()
+            self.statustext("offboard set-points lost: landing", mavlink.MAV_SEVERITY_CRITICAL)
         elif self.offboard_failsafe.holding_since is None:
             self._failsafe = False
 

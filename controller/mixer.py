@@ -100,7 +100,14 @@ def mix(u1: float, u2: float, u3: float, u4: float, params: NominalParams) -> Mi
     w2 = 0.25 * (s + y) - 0.5 * r
     w4 = 0.25 * (s + y) + 0.5 * r
     # Rounding can leave −1e-12 or W + 1e-9; the clamp only removes that.
-    omega = np.sqrt(np.clip((w1, w2, w3, w4), 0.0, w_max))
+    omega = np.array(
+        (
+            math.sqrt(_clamp(w1, 0.0, w_max)),
+            math.sqrt(_clamp(w2, 0.0, w_max)),
+            math.sqrt(_clamp(w3, 0.0, w_max)),
+            math.sqrt(_clamp(w4, 0.0, w_max)),
+        )
+    )
     return MixerOutput(
         omega=omega,
         achieved=Commands(b * s, b * r, b * p, d * y),

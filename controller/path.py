@@ -20,9 +20,11 @@ N̂ = (−T_y, T_x) points to the right of the tangent T̂.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -40,19 +42,22 @@ class Line:
 
     start: tuple[float, float]
     end: tuple[float, float]
+    length: float = field(init=False, repr=False, compare=False)
+    _unit: tuple[float, float] = field(init=False, repr=False, compare=False)
 
-    @property
-    def length(self) -> float:
-        return math.dist(self.start, self.end)
-
-    def tangent_at(self, _s: float) -> np.ndarray:
-        d = np.subtract(self.end, self.start)
-        return d / np.linalg.norm(d)
+    def __post_init__(self) -> None:
+        length = math.dist(self.start, self.end)
+        object.__setattr__(self, "length", length)
+        if length > 0:
+            unit = ((self.end[0] - self.start[0]) / length, (self.end[1] - self.start[1]) / length)
+        else:
+            unit = (1.0, 0.0)
+        object.__setattr__(self, "_unit", unit)
 
     def point(self, s: float) -> tuple[np.ndarray, np.ndarray, float]:
         """(position (2,), unit tangent (2,), curvature κ [1/m]) at arc length s from the start."""
-        t = self.tangent_at(s)
-        return np.asarray(self.start, dtype=float) + s * t, t, 0.0
+        ux, uy = self._unit
+        return np.array([self.start[0] + s * ux, self.start[1] + s * uy]), np.array([ux, uy]), 0.0
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,7 @@ class Geometry:
                 raise ValueError(f"primitives do not join: {a.end} -> {b.start}")
         self.primitives: tuple[Primitive, ...] = tuple(prims)
         self.offsets = np.concatenate([[0.0], np.cumsum([p.length for p in prims])])
+        self._offsets_list = [float(x) for x in self.offsets]
 
     @property
     def length(self) -> float:
@@ -116,7 +122,7 @@ class Geometry:
 
     def index_at(self, s: float) -> int:
         """Index of the primitive holding arc length s (clamped to the ends)."""
-        i = int(np.searchsorted(self.offsets, s, side="right")) - 1
+        i = bisect.bisect_right(self._offsets_list, s) - 1
         return min(max(i, 0), len(self.primitives) - 1)
 
     def point(self, s: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -129,7 +135,7 @@ class Geometry:
             pos, t, _ = last.point(last.length)
             return pos + (s - self.length) * t, t, 0.0
         i = self.index_at(s)
-        return self.primitives[i].point(s - self.offsets[i])
+        return self.primitives[i].point(s - self._offsets_list[i])
 
     def remainder(self, s: float) -> list[Primitive]:
         """The primitives from arc length s to the end (the first one cut at s)."""
@@ -232,6 +238,7 @@ class SpeedProfile:
     accel: float
     s_end: float
 
+    @cached_property
     def _phases(self) -> tuple[float, float, float, float, float]:
         """(v_top, T_up, d_up, T_down, d_down)."""
         dist = max(self.s_end - self.s0, 0.0)
@@ -255,13 +262,13 @@ class SpeedProfile:
 
     def end_time(self) -> float:
         """Time at which the path's end is reached and the speed is zero [s]."""
-        v, t_up, d_up, t_dn, d_dn = self._phases()
+        v, t_up, d_up, t_dn, d_dn = self._phases
         cruise = (self.s_end - self.s0 - d_up - d_dn) / v if v > 0 else 0.0
         return self.t0 + t_up + max(cruise, 0.0) + t_dn
 
     def __call__(self, t: float) -> tuple[float, float, float]:
         """(s [m], ṡ [m/s], s̈ [m/s²]) at time t [s]."""
-        v, t_up, d_up, t_dn, d_dn = self._phases()
+        v, t_up, d_up, t_dn, d_dn = self._phases
         if t <= self.t0:
             return self.s0 + self.v0 * (t - self.t0), self.v0, 0.0
         tau = t - self.t0
@@ -293,7 +300,8 @@ def _ramp(va: float, vb: float, duration: float, tau: float) -> tuple[float, flo
 @dataclass(frozen=True)
 class PathSample:
     """Reference at one instant: position, velocity, acceleration NED (3,) [m, m/s, m/s²],
-    arc length s [m] and its rate [m/s], unit tangent (2,) and curvature κ [1/m]."""
+    arc length s [m] and its first two time derivatives [m/s, m/s²], unit tangent (2,) and
+    curvature κ [1/m]."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -302,6 +310,7 @@ class PathSample:
     s_dot: float
     tangent: np.ndarray
     curvature: float
+    s_ddot: float = 0.0
 
 
 class PathReference:
@@ -319,6 +328,7 @@ class PathReference:
         self.geometry = geometry
         self.profile = profile
         self.altitude = float(altitude)
+        self._cache: dict[float, PathSample] = {}
 
     def at_arc(self, s: float, s_dot: float = 0.0, s_ddot: float = 0.0) -> PathSample:
         """Reference at arc length s moving with ṡ, s̈ (used for followers trailing in line)."""
@@ -327,12 +337,20 @@ class PathReference:
         pos = np.array([pos2[0], pos2[1], -self.altitude])
         vel = np.array([t2[0] * s_dot, t2[1] * s_dot, 0.0])
         acc2 = t2 * s_ddot + kappa * s_dot**2 * n2
-        return PathSample(pos, vel, np.array([acc2[0], acc2[1], 0.0]), s, s_dot, t2, kappa)
+        return PathSample(pos, vel, np.array([acc2[0], acc2[1], 0.0]), s, s_dot, t2, kappa, s_ddot)
 
     def __call__(self, t: float) -> PathSample:
-        """Reference at time t [s]."""
-        s, sd, sdd = self.profile(t)
-        return self.at_arc(s, sd, sdd)
+        """Reference at time t [s]. Its arrays are read-only (samples are cached per time)."""
+        sample = self._cache.get(t)
+        if sample is None:
+            s, sd, sdd = self.profile(t)
+            sample = self.at_arc(s, sd, sdd)
+            for a in (sample.position, sample.velocity, sample.acceleration, sample.tangent):
+                a.flags.writeable = False
+            if len(self._cache) >= 16:
+                self._cache.clear()
+            self._cache[t] = sample
+        return sample
 
     @property
     def end_time(self) -> float:

@@ -61,6 +61,9 @@ class PlannerEvent:
     detail: str
 
 
+#: Period of the moving-obstacle conflict search [s] (obstacles broadcast at >= 10 Hz).
+CONFLICT_CHECK_PERIOD = 0.1
+
 #: Fraction of its cruise speed the leader flies at while the team re-forms after a bypass.
 RESUME_SPEED_FACTOR = 0.5
 
@@ -120,6 +123,7 @@ class TeamPlanner:
         self.tracks: dict[str, ObstacleTrack] = {}
         self._offset = OffsetFilter(self.avoid.offset_rate)
         self._target_offset = 0.0
+        self._next_conflict_check = -math.inf
         self._t_prev: float | None = None
         self._yaw = [float(v.yaw) for v in self.team]
 
@@ -185,6 +189,10 @@ class TeamPlanner:
         self.events.append(PlannerEvent(float(t), kind, detail))
         log.info("t=%.3f %s: %s", t, kind, detail)
 
+    def events_as_dicts(self) -> list[dict[str, object]]:
+        """The events as plain data (for a results file): ``{"t": s, "kind": ..., "detail": ...}``."""
+        return [{"t": e.t, "kind": e.kind, "detail": e.detail} for e in self.events]
+
     @property
     def evading(self) -> bool:
         """True while a moving-obstacle evasion offset is requested or still applied."""
@@ -197,10 +205,14 @@ class TeamPlanner:
 
     # ---- stationary obstacles ---------------------------------------------------------------
 
-    def _corridor_half_width(self) -> float:
+    def _corridor_half_width(self, tangent: np.ndarray) -> float:
+        """Largest lateral distance [m] of a follower slot from the leader's path (0 in line)."""
         if self._cruise_line or not self._offsets:
             return 0.0
-        return max(abs(float(o[1])) for o in self._offsets)
+        if self.form.frame == "leader_heading":
+            return max(abs(float(o[1])) for o in self._offsets)
+        n = right_normal(tangent)
+        return max(abs(float(o[:2] @ n)) for o in self._offsets)
 
     def _check_stationary(self, t: float, leader_pos: np.ndarray) -> None:
         for ob in self.obstacles:
@@ -231,7 +243,7 @@ class TeamPlanner:
         if u_c < 0:
             self._event(t, "obstacle_ignored", f"{name} is behind the leader")
             return
-        half = self._corridor_half_width()
+        half = self._corridor_half_width(now.tangent)
         if abs(lat) >= big + half:
             self._event(t, "obstacle_clear", f"{name}: the team's corridor passes {abs(lat) - big:.1f} m clear of it")
             return
@@ -364,10 +376,15 @@ class TeamPlanner:
 
     def _evasion(self, t: float, dt: float, refs: list[list[np.ndarray]]) -> None:
         live = [tr for tr in self.tracks.values() if not tr.empty]
+        if not live and self._target_offset == 0.0 and self._offset.w == 0.0 and self._offset.w_dot == 0.0:
+            return
         normal = np.zeros(3)
         now = self.path(t)
         normal[:2] = right_normal(now.tangent)
-        if live:
+        if live and t < self._next_conflict_check:
+            target = self._target_offset  # new reports arrive at ~10 Hz; search at that rate
+        elif live:
+            self._next_conflict_check = t + CONFLICT_CHECK_PERIOD
             pos = np.array([r[0] for r in refs])
             vel = np.array([r[1] for r in refs])
             opos = np.array([tr.predict(t) for tr in live])
@@ -387,7 +404,7 @@ class TeamPlanner:
             return
         tangent = np.array([now.tangent[0], now.tangent[1], 0.0])
         kappa, sd = now.curvature, now.s_dot
-        sdd = self.path.profile(t)[2]
+        sdd = now.s_ddot
         n_dot = -kappa * sd * tangent
         n_ddot = -kappa * sdd * tangent - kappa**2 * sd**2 * normal
         for r in refs:
@@ -445,7 +462,8 @@ class TeamPlanner:
         self._climb(t, refs)
         self._evasion(t, dt, refs)
         return [
-            PositionReference(position=r[0], velocity=r[1], acceleration=r[2], yaw=self._yaw[i], yaw_rate=0.0)
+            PositionReference(position=np.array(r[0]), velocity=np.array(r[1]), acceleration=np.array(r[2]),
+                              yaw=self._yaw[i], yaw_rate=0.0)
             for i, r in enumerate(refs)
         ]
 

@@ -303,11 +303,16 @@ def ensure_fmu(force: bool = False) -> Path:
         when no compiler is available or compilation fails.
     """
     folder = build_dir()
-    target = folder / f"{MODEL_IDENTIFIER}.fmu"
+    return ensure_at(folder / f"{MODEL_IDENTIFIER}.fmu", force=force)
+
+
+def ensure_at(target: Path, force: bool = False) -> Path:
+    """Like :func:`ensure_fmu` for an explicit FMU path (its folder holds the lock file)."""
     expected = guid_of(source_hash())
     if not force and fmu_guid(target) == expected:
         return target
-    with open(folder / ".build.lock", "w") as lock:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with open(target.parent / f".{target.name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             # another process may have built it while this one waited for the lock

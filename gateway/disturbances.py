@@ -49,7 +49,7 @@ class DisturbanceSchedule:
             hi = min(t + dt, e.time + e.duration)
             if hi <= lo:
                 continue
-            w = (hi - lo) / dt
+            w = 1.0 if (lo == t and hi == t + dt) else (hi - lo) / dt  # exact when the step is covered
             fx += w * e.force[0]
             fy += w * e.force[1]
             fz += w * e.force[2]

@@ -188,7 +188,7 @@ class VehicleSim:
         Returns them concatenated (one ``send``); each is also written to the tlog.
         """
         t_us = self.time_usec
-        out = self.plant.outputs_view()
+        out = self.plant.outputs_view().tolist()  # Python floats: cheaper arithmetic than NumPy scalars
         enc = self.encoder
         values, fields = self.sensors.sensor_values(t_us, out, self.wind.value)
         frames = [hil.encode_hil_sensor_values(enc, t_us, values, fields)]

@@ -5,13 +5,14 @@ sets the rotor speed commands and steps the plant by ``dt`` (the same lockstep o
 gateway: sensors at t, commands, then the step to t + dt). The MAVLink runner is the real
 co-simulation; this is the short path for step-response tests and for ANFIS training data.
 
-Example
--------
->>> import numpy as np                                                     # doctest: +SKIP
->>> from quadcosim.controller.cascade import make_cascade
->>> from quadcosim.controller.types import PositionReference
->>> log = fly(make_cascade(), lambda t: PositionReference(np.array([1.0, 0.0, -10.0])), 5.0)
->>> log["state"][-1, 0]       # north position after 5 s [m]
+Example::
+
+    import numpy as np
+    from quadcosim.controller.cascade import make_cascade
+    from quadcosim.controller.types import PositionReference
+
+    log = fly(make_cascade(), lambda t: PositionReference(np.array([1.0, 0.0, -10.0])), 5.0)
+    log["state"][-1, 0]  # north position after 5 s [m]
 """
 
 from __future__ import annotations

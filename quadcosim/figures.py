@@ -123,6 +123,24 @@ def safety_distance(scenario: Mapping[str, object]) -> float:
     return 0.0
 
 
+MODE_COLOURS = {"line": "tab:orange", "bypass": "tab:red", "resume": "tab:green", "takeoff": "tab:gray"}
+
+
+def shade_modes(ax, run: Run) -> None:
+    """Shade the stretches where the leader is not in plain formation flight (line, bypass, …)."""
+    leader = run.leader()
+    if leader is None:
+        return
+    seen: set[str] = set()
+    for iv in M.mode_intervals(leader):
+        mode = str(iv["mode"])
+        if mode == "formation":
+            continue
+        ax.axvspan(iv["t_start_s"], iv["t_end_s"], color=MODE_COLOURS.get(mode, "tab:purple"), alpha=0.12, lw=0,
+                   label=f"mode {mode}" if mode not in seen else None)
+        seen.add(mode)
+
+
 # --------------------------------------------------------------------------------------------
 # per run
 
@@ -139,6 +157,7 @@ def plot_axis(run: Run, axis: str, path: str | Path) -> bool:
         ax.plot(v.t, v.data[axis], color=c, lw=1.2, label=_label(v))
         if f"{axis}_ref" in v.data:
             ax.plot(v.t, v.data[f"{axis}_ref"], color=c, lw=0.9, ls="--", label=f"{v.name} reference")
+    shade_modes(ax, run)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"{axis} [m] (NED)")
     if axis == "z":
@@ -289,6 +308,7 @@ def plot_separation(run: Run, path: str | Path) -> bool:
             t, d = M.pair_distance(a, b)
             ax.plot(t, d, lw=1.2, color=PAIR_COLOURS[k % len(PAIR_COLOURS)], label=f"{a.name} – {b.name}")
             k += 1
+    shade_modes(ax, run)
     md = member_distance(run.scenario)
     if md is not None:
         ax.axhline(md, color="gray", lw=0.8, ls="--", label=f"member distance {md:g} m")
@@ -305,6 +325,7 @@ def plot_separation(run: Run, path: str | Path) -> bool:
                 else:
                     t, d = M.pair_distance(a, ob)
                 ax.plot(t, d, lw=1.0, ls=RUN_STYLES[j % len(RUN_STYLES)], color=_colour(run, a), label=f"{a.name} – {name}")
+        shade_modes(ax, run)
         pd = protected_distance(run.scenario)
         if pd is not None:
             ax.axhline(pd, color="k", lw=0.8, ls="--", label=f"protected distance {pd:g} m")
@@ -317,21 +338,31 @@ def plot_separation(run: Run, path: str | Path) -> bool:
 
 
 def plot_formation_error(run: Run, path: str | Path, settings: M.MetricSettings | None = None) -> bool:
-    """|formation error| [m] per follower over time (:func:`quadcosim.metrics.formation_error`)."""
+    """Per follower: |formation error| [m] (solid, :func:`quadcosim.metrics.formation_error`) and,
+    when the scenario gives slot offsets, the distance from the nominal slot (dashed,
+    :func:`quadcosim.metrics.slot_error`), with the convergence band."""
     settings = settings or M.MetricSettings()
     leader = run.leader()
     followers = [v for v in run.team() if v.role == "follower" and v.reference() is not None]
     if leader is None or leader.reference() is None or not followers:
         return False
+    form = run.scenario.get("formation")
+    frame = str(form.get("frame", "world")) if isinstance(form, Mapping) else "world"
+    slots = M.nominal_offsets(run.scenario, [v.name for v in run.team() if v.role == "follower"])
     fig = _new()
     ax = fig.add_subplot()
     for f in followers:
         t, e = M.formation_error(leader, f)
-        ax.plot(t, np.linalg.norm(e, axis=1), color=_colour(run, f), lw=1.2, label=f.name)
+        ax.plot(t, np.linalg.norm(e, axis=1), color=_colour(run, f), lw=1.2, label=f"{f.name}: formation error")
+        if f.name in slots:
+            t, es = M.slot_error(leader, f, slots[f.name], frame)
+            ax.plot(t, np.linalg.norm(es, axis=1), color=_colour(run, f), lw=0.9, ls="--", label=f"{f.name}: from nominal slot")
+    shade_modes(ax, run)
     ax.axhline(settings.convergence_band, color="k", lw=0.8, ls=":", label=f"convergence band {settings.convergence_band:g} m")
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("|formation error| [m]")
+    ax.set_ylabel("error [m]")
     ax.set_yscale("symlog", linthresh=0.1)
+    ax.set_ylim(bottom=0.0)
     ax.set_title(f"{run.name}: formation error (actual minus commanded offset from the leader)")
     ax.legend(loc="best")
     save(fig, path)

@@ -15,6 +15,7 @@ because MAVLink carries those).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -60,12 +61,15 @@ class Home:
     @property
     def metres_per_rad(self) -> tuple[float, float]:
         """(north, east) metres per radian of latitude / longitude at home."""
-        phi = math.radians(self.lat)
-        s2 = math.sin(phi) ** 2
-        w = math.sqrt(1.0 - WGS84_E2 * s2)
-        r_meridian = WGS84_A * (1.0 - WGS84_E2) / (w * w * w)
-        r_prime = WGS84_A / w
-        return r_meridian, r_prime * math.cos(phi)
+        return _metres_per_rad(self.lat)
+
+
+@functools.lru_cache(maxsize=64)
+def _metres_per_rad(lat: float) -> tuple[float, float]:
+    # WGS-84 meridian and prime-vertical radii of curvature at latitude ``lat`` [deg]
+    phi = math.radians(lat)
+    w = math.sqrt(1.0 - WGS84_E2 * math.sin(phi) ** 2)
+    return WGS84_A * (1.0 - WGS84_E2) / (w * w * w), WGS84_A / w * math.cos(phi)
 
 
 DEFAULT_HOME = Home()
@@ -81,7 +85,10 @@ def ned_to_geodetic(x: float, y: float, z: float, home: Home = DEFAULT_HOME) -> 
     True
     """
     rn, re = home.metres_per_rad
-    return home.lat + math.degrees(x / rn), home.lon + math.degrees(y / re), home.alt - z
+    lon = home.lon + math.degrees(y / re)
+    if not -180.0 <= lon < 180.0:
+        lon = (lon + 180.0) % 360.0 - 180.0
+    return home.lat + math.degrees(x / rn), lon, home.alt - z
 
 
 def geodetic_to_ned(lat: float, lon: float, alt: float, home: Home = DEFAULT_HOME) -> tuple[float, float, float]:

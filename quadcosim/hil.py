@@ -304,9 +304,8 @@ class StateSample:
         return VehicleState(t=self.t, position=self.position, velocity=self.velocity, euler=self.euler, rates=self.rates)
 
 
-@dataclass(frozen=True, slots=True)
-class ActuatorControls:
-    """Content of ``HIL_ACTUATOR_CONTROLS``.
+class ActuatorControls(NamedTuple):
+    """Content of ``HIL_ACTUATOR_CONTROLS`` (a NamedTuple: decoded once per lockstep step).
 
     Attributes
     ----------
@@ -375,13 +374,12 @@ def euler_to_quaternion(phi: float, theta: float, psi: float) -> np.ndarray:
 
 
 def _clamp_int(value: float, lo: int, hi: int) -> int:
-    if value != value:  # NaN
+    """Nearest integer of ``value`` within [lo, hi] (NaN → 0)."""
+    if lo < value < hi:
+        return round(value)
+    if value != value:
         return 0
-    if value >= hi:
-        return hi
-    if value <= lo:
-        return lo
-    return int(round(value))
+    return hi if value >= hi else lo
 
 
 def _u16_or_unknown(value: float, scale: float) -> int:

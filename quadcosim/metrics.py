@@ -44,6 +44,8 @@ class MetricSettings:
         Time [s] the error must stay within that band (or until the run ends).
     pre_disturbance_window : float
         Window [s] before a disturbance over which the pre-disturbance error is taken (its maximum).
+    series_interval : float
+        Spacing [s] of the formation error time series kept in ``metrics.json``.
     """
 
     convergence_band: float = 0.5
@@ -51,6 +53,7 @@ class MetricSettings:
     rejection_margin: float = 0.1
     rejection_hold: float = 1.0
     pre_disturbance_window: float = 2.0
+    series_interval: float = 1.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -309,6 +312,8 @@ def formation_metrics(run: Run, settings: MetricSettings) -> dict[str, object]:
       already blend them in.
     - the **team** converges at the latest follower's convergence time; ``rmse_after_convergence_m``
       is sqrt(mean |e|²) over every follower's rows from then on (None if some follower never converges).
+    - ``error_over_time_m``: |e| per follower every ``series_interval`` seconds (linear
+      interpolation between rows; the full-rate signal is in the figure and derivable from telemetry).
     """
     leader = run.leader()
     followers = [v for v in run.team() if v.role == "follower" and v.reference() is not None]
@@ -344,7 +349,13 @@ def formation_metrics(run: Run, settings: MetricSettings) -> dict[str, object]:
     after = None
     if team_tc is not None:
         after = rms(np.concatenate([n[t >= team_tc] for t, n in errors]))
-    return {"followers": per, "t_converged_s": team_tc, "rmse_after_convergence_m": after}
+    t_end = max(float(t[-1]) for t, _ in errors)
+    every = settings.series_interval
+    grid = np.arange(int(math.floor(t_end / every + 1e-9)) + 1) * every
+    series: dict[str, object] = {"t_s": grid.tolist()}
+    for f, (t, n) in zip(followers, errors):
+        series[f.name] = resample(t, n, grid).tolist()
+    return {"followers": per, "t_converged_s": team_tc, "rmse_after_convergence_m": after, "error_over_time_m": series}
 
 
 # --------------------------------------------------------------------------------------------
@@ -526,7 +537,8 @@ def rejection_time(
 
     Returns
     -------
-    dict with ``rejection_time_s``, ``pre_error_m``, ``peak_error_m`` (max after t_d), ``band_m``.
+    dict with ``rejection_time_s``, ``pre_error_m``, ``band_m`` and ``peak_error_m`` (the maximum
+    over [t_d, t_d + rejection time + hold], or to the end of the run if never rejected).
     """
     t = np.asarray(t, dtype=float)
     e = np.asarray(err, dtype=float)
@@ -538,24 +550,37 @@ def rejection_time(
         e_pre = float(e[first[0]]) if first.size else math.nan
     band = e_pre + margin
     after = np.flatnonzero(t >= t_disturbance)
-    result: dict[str, object] = {"pre_error_m": e_pre, "band_m": band, "peak_error_m": _peak(e[after]) if after.size else None}
+    result: dict[str, object] = {"pre_error_m": e_pre, "band_m": band}
+    t_back = _back_in_band(t, e, after, band, hold)
+    if t_back is None:
+        result["rejection_time_s"] = None
+    else:
+        result["rejection_time_s"] = max(t_back - t_disturbance, 0.0)
+    # the response's peak: over [t_d, t_back + hold], or to the end when never back
+    t_stop = (max(t_back, t_disturbance) if t_back is not None else math.inf) + hold
+    window = after[t[after] <= t_stop]
+    result["peak_error_m"] = _peak(e[window]) if window.size else None
+    return result
+
+
+def _back_in_band(t: np.ndarray, e: np.ndarray, after: np.ndarray, band: float, hold: float) -> float | None:
+    """Time [s] the error is back within ``band`` to stay (see :func:`rejection_time`); −inf if
+    it never left the band; None if it never comes back (or there is no sample after t_d)."""
+    if not after.size:
+        return None
     outside = after[~(e[after] <= band)]
     if not outside.size:
-        result["rejection_time_s"] = 0.0
-        return result
-    k = int(outside[0])
+        return -math.inf
     start = None
-    for j in range(k, len(t)):
+    for j in range(int(outside[0]), len(t)):
         if e[j] <= band:
             if start is None:
                 start = j
             if t[j] - t[start] >= hold - 1e-9 or j == len(t) - 1:
-                result["rejection_time_s"] = float(t[start] - t_disturbance)
-                return result
+                return float(t[start])
         else:
             start = None
-    result["rejection_time_s"] = None
-    return result
+    return None
 
 
 def disturbance_metrics(run: Run, settings: MetricSettings) -> list[dict[str, object]]:
@@ -574,6 +599,30 @@ def disturbance_metrics(run: Run, settings: MetricSettings) -> list[dict[str, ob
                 pre_window=settings.pre_disturbance_window,
             )
             out.append({"vehicle": v.name, "t_s": dist.time, "duration_s": dist.duration, **r})
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# modes
+
+
+def mode_intervals(vehicle: VehicleRun) -> list[dict[str, object]]:
+    """Contiguous stretches of the ``mode`` column (e.g. formation, line, bypass, resume, takeoff).
+
+    Each is ``{"mode", "t_start_s", "t_end_s"}``; a stretch ends at the first row of the next one
+    (the last at the last row). Empty without a ``mode`` column.
+    """
+    modes = vehicle.text.get("mode")
+    if not modes:
+        return []
+    t = vehicle.t
+    out: list[dict[str, object]] = []
+    start = 0
+    for k in range(1, len(modes) + 1):
+        if k == len(modes) or modes[k] != modes[start]:
+            end = t[k] if k < len(modes) else t[-1]
+            out.append({"mode": modes[start], "t_start_s": float(t[start]), "t_end_s": float(end)})
+            start = k
     return out
 
 
@@ -604,7 +653,7 @@ def compute_metrics(run: Run, settings: MetricSettings | None = None) -> dict[st
 
     Keys: ``scenario``, ``duration_s``, ``settings``, ``vehicles`` (per vehicle: ``tracking_rmse_m``,
     ``attitude``, ``control_effort``), ``formation``, ``separation`` (team members),
-    ``obstacles``, ``disturbances``.
+    ``obstacles``, ``disturbances``, ``modes`` (the leader's, :func:`mode_intervals`).
     """
     settings = settings or MetricSettings()
     team = run.team()
@@ -633,6 +682,7 @@ def compute_metrics(run: Run, settings: MetricSettings | None = None) -> dict[st
         "separation": separation_metrics(team),
         "obstacles": obstacle_metrics(run),
         "disturbances": disturbance_metrics(run, settings),
+        "modes": mode_intervals(run.leader()) if run.leader() is not None else [],
     }
     return round_floats(metrics)  # type: ignore[return-value]
 
@@ -652,5 +702,5 @@ __all__ = [
     "control_effort", "formation_error", "nominal_offsets", "slot_error", "convergence_time", "formation_metrics",
     "pair_distance", "min_pair_distance", "separation_metrics", "rectangle_distance",
     "stationary_obstacles", "obstacle_metrics", "scenario_disturbances", "rejection_time",
-    "disturbance_metrics", "round_floats", "compute_metrics", "write_metrics",
+    "disturbance_metrics", "mode_intervals", "round_floats", "compute_metrics", "write_metrics",
 ]

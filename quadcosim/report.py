@@ -114,6 +114,10 @@ def metrics_tables(m: Mapping[str, object]) -> list[str]:
         lines += _table(["obstacle", "kind", "min distance [m]", "vehicle", "at t [s]"],
                         [[k, o.get("kind"), o.get("min_distance_m"), o.get("vehicle"), o.get("t_s")]
                          for k, o in obs.get("obstacles", {}).items()])
+    modes = m.get("modes") or []
+    if any(iv.get("mode") != "formation" for iv in modes):  # type: ignore[union-attr]
+        lines += ["", "### Leader modes", ""]
+        lines += _table(["mode", "from [s]", "to [s]"], [[iv.get("mode"), iv.get("t_start_s"), iv.get("t_end_s")] for iv in modes])
     dist = m.get("disturbances") or []
     if dist:
         lines += ["", "### Disturbances", "",

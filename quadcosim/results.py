@@ -583,13 +583,19 @@ def load_run(folder: str | Path) -> Run:
     return Run(folder=folder, scenario=scenario, vehicles=tuple(vehicles))
 
 
-def merge_run(folder: str | Path, vehicles: Sequence[tuple[int, str]] | None = None) -> dict[str, MergeStats]:
+#: A vehicle to merge: (sysid, name), or (sysid, name, plant_csv, control_csv or None) when its
+#: raw files are not at :func:`raw_plant_path` / :func:`raw_control_path`.
+VehicleSource = tuple[int, str] | tuple[int, str, "str | Path", "str | Path | None"]
+
+
+def merge_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = None) -> dict[str, MergeStats]:
     """Merge every vehicle's raw plant/control CSVs of a run folder and write ``units.json``.
 
     Parameters
     ----------
     folder : run folder
-    vehicles : (sysid, name) pairs; by default every ``raw/<sysid>_<name>.plant.csv`` found.
+    vehicles : sequence of :data:`VehicleSource`
+        By default every ``raw/<sysid>_<name>.plant.csv`` found, with its ``.control.csv``.
 
     Returns
     -------
@@ -598,27 +604,41 @@ def merge_run(folder: str | Path, vehicles: Sequence[tuple[int, str]] | None = N
         warning (e.g. a run stopped before it flew).
     """
     folder = Path(folder)
+    sources: list[tuple[int, str, Path, Path | None]] = []
     if vehicles is None:
-        vehicles = []
         for p in sorted((folder / RAW_DIR).glob("*.plant.csv")):
             stem = p.name[: -len(".plant.csv")]
             sysid, _, name = stem.partition("_")
             if sysid.isdigit() and name:
-                vehicles.append((int(sysid), name))
+                sources.append((int(sysid), name, p, raw_control_path(folder, int(sysid), name)))
+    else:
+        for entry in vehicles:
+            if len(entry) == 2:
+                sysid, name = entry  # type: ignore[misc]
+                sources.append((sysid, name, raw_plant_path(folder, sysid, name), raw_control_path(folder, sysid, name)))
+            elif len(entry) == 4:
+                sysid, name, plant, control = entry  # type: ignore[misc]
+                sources.append((sysid, name, Path(plant), Path(control) if control is not None else None))
+            else:
+                raise ValueError(f"vehicles entry {entry!r}: give (sysid, name) or (sysid, name, plant_csv, control_csv)")
     stats: dict[str, MergeStats] = {}
-    for sysid, name in sorted(vehicles):
-        plant = raw_plant_path(folder, sysid, name)
+    for sysid, name, plant, control in sorted(sources, key=lambda s: (s[0], s[1])):
         if not plant.exists():
             log.warning("no plant CSV for vehicle %s (%s); it has no telemetry", name, plant)
             continue
-        stats[vehicle_stem(sysid, name)] = merge_telemetry(
-            plant, raw_control_path(folder, sysid, name), telemetry_path(folder, sysid, name)
-        )
+        stats[vehicle_stem(sysid, name)] = merge_telemetry(plant, control, telemetry_path(folder, sysid, name))
     write_units(folder / TELEMETRY_DIR, ["t", *PLANT_OUTPUTS, *CONTROL_COLUMNS])
     return stats
 
 
-def finish_run(folder: str | Path, vehicles: Sequence[tuple[int, str]] | None = None) -> Path:
+def write_scenario(folder: str | Path, toml_text: str) -> Path:
+    """Store the scenario as run (e.g. ``quadcosim.scenario.dump_scenario(s)``) as ``scenario.toml``."""
+    path = Path(folder) / SCENARIO_FILE
+    path.write_text(toml_text, encoding="utf-8")
+    return path
+
+
+def finish_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = None) -> Path:
     """Everything a run writes after the flight, except ``timing.json``: merged telemetry, units,
     ``metrics.json``, figures and ``report.md``. Returns the report's path.
 

@@ -323,3 +323,37 @@ def test_slot_error_in_the_leader_heading_frame():
     np.testing.assert_allclose(e, 0.0, atol=1e-12)
     _, e_world = M.slot_error(L, F, [-5.0, 5.0, 0.0], frame="world")
     np.testing.assert_allclose(e_world, np.tile([0.0, -10.0, 0.0], (3, 1)), atol=1e-12)
+
+
+def test_rejection_peak_is_the_response_not_a_later_excursion():
+    t = grid(30.0, 0.01)
+    e = np.where(t < 10, 0.0, 0.5 * np.exp(-(t - 10) / 0.3))
+    e[t >= 25] = 3.0  # something else, long after the disturbance was rejected
+    r = M.rejection_time(t, e, 10.0, margin=0.1, hold=1.0)
+    assert r["peak_error_m"] == pytest.approx(0.5, abs=1e-12)
+    assert r["rejection_time_s"] == pytest.approx(0.3 * math.log(5.0), abs=0.01 + 1e-12)
+    # never out of band: rejection 0, peak over the hold window after t_d
+    quiet = np.where(t < 10, 0.0, 0.05)
+    r = M.rejection_time(t, quiet, 10.005, margin=0.1, hold=1.0)
+    assert r["rejection_time_s"] == 0.0 and r["peak_error_m"] == 0.05
+
+
+def test_formation_error_series_in_metrics(tmp_path):
+    m = M.compute_metrics(small_run(tmp_path))
+    series = m["formation"]["error_over_time_m"]
+    assert series["t_s"] == [float(k) for k in range(31)]
+    # f1 starts 12 m from its slot and decays with τ = 3 s
+    assert series["f1"][0] == pytest.approx(12.0, rel=1e-5)
+    assert series["f1"][3] == pytest.approx(12.0 * math.exp(-1.0), rel=1e-5)
+
+
+def test_mode_intervals():
+    t = np.arange(6.0)
+    v = VehicleRun(1, "leader", "leader", {"t": t}, {"mode": ("formation", "formation", "line", "bypass", "bypass", "formation")})
+    assert M.mode_intervals(v) == [
+        {"mode": "formation", "t_start_s": 0.0, "t_end_s": 2.0},
+        {"mode": "line", "t_start_s": 2.0, "t_end_s": 3.0},
+        {"mode": "bypass", "t_start_s": 3.0, "t_end_s": 5.0},
+        {"mode": "formation", "t_start_s": 5.0, "t_end_s": 5.0},
+    ]
+    assert M.mode_intervals(vehicle("x", "leader", t)) == []

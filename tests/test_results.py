@@ -42,7 +42,8 @@ def _vehicle_rows(k_steps: int, pos_fn, ref_fn, phase: float) -> tuple[list[list
         outputs = [*p, *v, phi, theta, 0.0, 0.01, -0.02, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, -9.81, *omega]
         plant.append([_cell(t_plant), *map(_cell, outputs), "0", *map(_cell, omega)])
         u = [5.2, 0.01 * math.sin(t_plant + phase), 0.02 * math.cos(t_plant), -0.001]
-        control.append([_cell(t_control), *map(_cell, [*r, 0.0, 0.0, 0.0, *u, *omega]), "formation"])
+        mode = "line" if 10.0 <= t_plant < 14.0 else "formation"
+        control.append([_cell(t_control), *map(_cell, [*r, 0.0, 0.0, 0.0, *u, *omega]), mode])
     return plant, control
 
 
@@ -254,6 +255,7 @@ def test_report_embeds_every_figure_and_the_metrics(tmp_path):
     assert "| leader | leader |" in text and "| follower1 | follower |" in text
     assert "intruder" in text and "box" in text and "Rejection time" in text
     assert "paper fig. 8, 28" in text  # pitch control
+    assert "| line | 10 | 14 |" in text  # the leader's mode stretches
 
 
 def test_comparison_report_side_by_side(tmp_path):
@@ -338,3 +340,60 @@ def test_finish_run_on_a_run_stopped_early(tmp_path, caplog):
     assert set(m["separation"]["pairs"]) == {"leader-follower1"}
     assert m["vehicles"]["leader"]["samples"] < m["vehicles"]["follower1"]["samples"]
     assert (folder / "figures" / "path_xy.png").exists()
+
+
+def test_merge_run_takes_raw_files_from_elsewhere(tmp_path):
+    folder = make_run(tmp_path / "a")
+    elsewhere = tmp_path / "gw"
+    elsewhere.mkdir()
+    src = results.raw_plant_path(folder, 2, "follower1")
+    moved = elsewhere / "plant.csv"
+    moved.write_bytes(src.read_bytes())
+    src.unlink()
+    stats = results.merge_run(folder, [(1, "leader"), (2, "follower1", moved, None), (7, "ghost")])
+    assert set(stats) == {"1_leader", "2_follower1"}
+    header = results.telemetry_path(folder, 2, "follower1").read_text().splitlines()[0]
+    assert "U1" not in header and header.endswith("omega_applied_4")
+    with pytest.raises(ValueError, match=r"\(sysid, name\)"):
+        results.merge_run(folder, [(1, "leader", "x")])
+
+
+def test_every_public_function_is_documented():
+    import inspect
+
+    from quadcosim import figures, report_cli
+
+    for module in (results, metrics, figures, report, report_cli):
+        for name, obj in vars(module).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
+                continue
+            if inspect.isfunction(obj) or inspect.isclass(obj):
+                assert (obj.__doc__ or "").strip(), f"{module.__name__}.{name} has no docstring"
+
+
+@pytest.mark.parametrize("name", ["paper_scenario1", "paper_scenario2_static", "paper_scenario2_moving", "paper_disturbance"])
+def test_shipped_scenarios_as_stored_in_a_run_folder_are_understood(tmp_path, name):
+    import tomllib
+
+    from quadcosim import figures
+    from quadcosim.scenario import dump_scenario, load_scenario
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    sc = load_scenario(root / f"{name}.toml")
+    results.write_scenario(tmp_path, dump_scenario(sc))
+    data = results.read_scenario(tmp_path)
+    assert data == tomllib.loads(dump_scenario(sc))
+    roles = results.scenario_roles(data)
+    assert [roles[v.name] for v in sc.team] == [v.role for v in sc.team]
+    assert all(roles[o.name] == "obstacle" for o in sc.moving_obstacles)
+    rects = metrics.stationary_obstacles(data)
+    assert [(r.x_min, r.x_max, r.y_min, r.y_max) for r in rects] == [(o.x_min, o.x_max, o.y_min, o.y_max) for o in sc.obstacles]
+    dists = metrics.scenario_disturbances(data)
+    assert sorted((d.vehicle, d.time, d.duration) for d in dists) == sorted((d.vehicle, d.time, d.duration) for d in sc.disturbances)
+    assert figures.velocity_limit(data) == sc.path.velocity_limit
+    assert figures.protected_distance(data) == sc.avoidance.protected_distance
+    assert report.controller_name(data) == sc.controller
+    followers = [v.name for v in sc.team if v.role == "follower"]
+    offsets = metrics.nominal_offsets(data, followers)
+    if sc.formation.offsets:
+        assert [tuple(offsets[n]) for n in followers] == [tuple(o) for o in sc.formation.offsets]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 import shutil
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -26,6 +27,20 @@ from quadcosim.fmu.build import ensure_fmu
 NO_AERO = {"Cx": 0.0, "Cy": 0.0, "Cz": 0.0, "rotor_solidity": 0.0, "hub_height": 0.0}
 M, G, B = 0.53, 9.81, 3.13e-5
 HOVER = math.sqrt(M * G / (4.0 * B))
+
+
+# fmpy's native logger proxy (which formats the variadic arguments) keeps ONE process-wide
+# Python callback: every addLoggerProxy call replaces it. So one dispatcher lives for the whole
+# session and routes each message to its instance by name.
+_LOGS: dict[str, list[tuple[int, str, str]]] = {}
+
+
+def _dispatch(env, instance_name, status, category, message):  # noqa: ANN001 (ctypes)
+    _LOGS.setdefault(instance_name.decode(), []).append((status, category.decode(), message.decode()))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
+_COUNTER = itertools.count()
 
 
 @pytest.fixture(scope="session")
@@ -97,17 +112,14 @@ def make_instance(model_description, unzipped) -> Iterator[Callable[..., Instanc
     made: list[tuple[Instance, object]] = []
 
     def factory(params: Mapping[str, float] | None = None, init: bool = True, name: str = "q") -> Instance:
+        instance_name = f"{name}{next(_COUNTER)}"
         inst = Instance(
             FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=f"{name}{len(made)}"),
-            vr, types,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name),
+            vr, types, messages=_LOGS.setdefault(instance_name, []),
         )
-
-        def logger(env, instance_name, status, category, message):  # noqa: ANN001 (ctypes)
-            inst.messages.append((status, category.decode(), message.decode()))
-
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.logger = _LOGGER
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(ctypes.byref(callbacks))

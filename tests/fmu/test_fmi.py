@@ -285,3 +285,20 @@ def test_status_queries(make_instance):
     value = fmi2Real()
     assert q.slave.fmi2GetRealStatus(q.slave.component, fmi2LastSuccessfulTime, ctypes.byref(value)) == 0
     assert value.value == pytest.approx(0.01)
+
+
+def test_parallel_builds_do_not_race(tmp_path):
+    """Three processes ask for the same missing FMU at once: one builds, all get a valid FMU."""
+    import sys
+
+    target = tmp_path / "Quadrotor.fmu"
+    code = ("import sys; from pathlib import Path; from quadcosim.fmu.build import ensure_at; "
+            "print(ensure_at(Path(sys.argv[1])))")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(target)], stdout=subprocess.PIPE, text=True)
+             for _ in range(3)]
+    outs = [p.communicate(timeout=300)[0].strip() for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0]
+    assert outs == [str(target)] * 3
+    assert validate_fmu(str(target)) == []
+    assert build.fmu_guid(target) == build.guid_of(build.source_hash())
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".Quadrotor.fmu.lock", "Quadrotor.fmu"]

@@ -45,7 +45,7 @@ class HoverLaw:
 
 
 @dataclass
-class TestAutopilot:
+class HoverAutopilot:
     """Client of one vehicle's HIL link (sysid ``sysid``, component 1)."""
 
     port: int

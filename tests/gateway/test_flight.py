@@ -7,7 +7,7 @@ import socket
 
 import numpy as np
 import pytest
-from autopilot import HoverLaw, TestAutopilot
+from autopilot import HoverLaw, HoverAutopilot
 from conftest import make_config
 
 from quadcosim import hil
@@ -16,7 +16,7 @@ from quadcosim.gateway.server import AutopilotTimeout
 
 def _fly(gateway, cfg, until=None, **ap_kwargs):
     g = gateway(cfg)
-    ap = TestAutopilot(port=cfg.vehicles[0].port(cfg.port_offset), **ap_kwargs)
+    ap = HoverAutopilot(port=cfg.vehicles[0].port(cfg.port_offset), **ap_kwargs)
     ap.connect()
     last = ap.fly(until_t=until if until is not None else cfg.end_time + 1.0)
     ap.close()
@@ -58,12 +58,12 @@ def test_autopilot_reconnects_and_the_run_goes_on(gateway, port_offset):
     cfg = make_config(port_offset, end_time=1.0)
     g = gateway(cfg)
     port = cfg.vehicles[0].port(cfg.port_offset)
-    ap = TestAutopilot(port=port)
+    ap = HoverAutopilot(port=port)
     ap.connect()
     s = ap.fly(until_t=0.4)
     ap.close()
     assert s.time_usec == 400_000
-    ap2 = TestAutopilot(port=port)
+    ap2 = HoverAutopilot(port=port)
     ap2.connect()
     first = None
     last = ap2.fly(until_t=2.0)
@@ -79,7 +79,7 @@ def test_autopilot_reconnects_and_the_run_goes_on(gateway, port_offset):
 def test_an_autopilot_that_stops_answering_ends_the_run_with_a_clear_error(gateway, port_offset):
     cfg = make_config(port_offset, end_time=5.0, give_up_after=0.5)
     g = gateway(cfg)
-    ap = TestAutopilot(port=cfg.vehicles[0].port(cfg.port_offset))
+    ap = HoverAutopilot(port=cfg.vehicles[0].port(cfg.port_offset))
     ap.connect()
     ap.fly(until_t=0.2)  # then stays connected and silent
     with pytest.raises(AutopilotTimeout, match=r"give_up_after.*t = 0\.200 s.*time_usec 200000"):
@@ -146,28 +146,72 @@ def _faulty(kind):
         ("random", "bytes_skipped", "parser"),
     ],
 )
-def test_every_fault_is_dropped_or_clamped_counted_and_the_flight_goes_on(gateway, port_offset, kind, counter, group):
-    cfg = make_config(port_offset, end_time=0.4)
+def _telemetry(path):
+    rows = path.read_text().splitlines()
+    head = rows[0].split(",")
+    return head, np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
+
+
+@pytest.fixture(scope="module")
+def clean_run(fmu_path, tmp_path_factory):
+    """Final state and telemetry of a fault-free 0.4 s hover."""
+    from conftest import GatewayThread
+    from quadcosim.ports import free_offset
+
+    d = tmp_path_factory.mktemp("clean")
+    cfg = make_config(free_offset(1), d, end_time=0.4)
+    g = GatewayThread(cfg, fmu_path)
+    ap = HoverAutopilot(port=cfg.vehicles[0].port(cfg.port_offset))
+    ap.connect()
+    ap.fly(until_t=1.0)
+    ap.close()
+    return g.join()["vehicles"][0]["state"], (d / "telemetry.csv").read_bytes()
+
+
+@pytest.mark.parametrize(
+    "kind, counter, group",
+    [
+        ("nan", "controls_nonfinite", "counters"),
+        ("range", "controls_clamped", "counters"),
+        ("wrong_sysid", "wrong_sysid", "parser"),
+        ("unknown_id", "unknown_id", "parser"),
+        ("bad_crc", "bad_crc", "parser"),
+        ("truncated", "truncated", "parser"),
+        ("flood", "stale_answers", "counters"),
+        ("random", "bytes_skipped", "parser"),
+    ],
+)
+def test_every_fault_is_dropped_or_clamped_counted_and_the_flight_goes_on(
+    gateway, port_offset, tmp_path, clean_run, kind, counter, group
+):
+    cfg = make_config(port_offset, tmp_path, end_time=0.4)
     summary, ap, last = _fly(gateway, cfg, before_answer=_faulty(kind))
     v = summary["vehicles"][0]
     assert v["t"] == pytest.approx(0.4) and v["counters"]["steps"] == 100
     assert v[group][counter] >= 10
-    # the hover is barely disturbed: ten bad answers are held, clamped or dropped
-    assert abs(v["state"]["z"] + 5.0) < 0.05
     assert all(math.isfinite(x) for x in v["state"].values())
+    head, rows = _telemetry(tmp_path / "telemetry.csv")
+    cmd = rows[:, head.index("omega_cmd_1") : head.index("omega_cmd_4") + 1]
     if kind == "nan":
         assert v["counters"]["controls_nonfinite"] == 30  # three non-finite controls × ten answers
-    if kind == "range":
+        np.testing.assert_array_equal(cmd[10:20, :3], np.repeat(cmd[9:10, :3], 10, axis=0))  # last good held
+        np.testing.assert_allclose(cmd[10:20, 3], 300.0)
+    elif kind == "range":
         assert v["counters"]["controls_clamped"] == 20
+        np.testing.assert_allclose(cmd[10:20], np.tile([600.0, 0.0, 300.0, 300.0], (10, 1)))
+    else:
+        # dropped traffic leaves the flight exactly as the clean run flew it
+        assert v["state"] == clean_run[0]
+        assert (tmp_path / "telemetry.csv").read_bytes() == clean_run[1]
     if kind == "flood":
         assert v["counters"]["heartbeats_received"] == 2000
-        assert v["counters"]["stale_answers"] == 2000 - 200  # the first answer's flood is stale only from t > 0
+        assert v["counters"]["stale_answers"] == 2000  # every flooded answer is one step old
 
 
 def test_a_stray_header_that_swallows_the_answer_is_recovered_by_the_resend(gateway, port_offset):
-    # 0xFD + a header announcing a 74-byte HIL_SENSOR frame, never completed: the answer behind
+    # 0xFD + a header announcing a 60-byte HIL_SENSOR payload, never completed: the answer behind
     # it is swallowed unless the parser sees through it; the run must go on either way.
-    stray = bytes([0xFD, 74, 0, 0, 0, 1, 1, 107, 0, 0])
+    stray = bytes([0xFD, 60, 0, 0, 0, 1, 1, 107, 0, 0])
 
     def rewrite(step, frame):
         return stray + frame if step == 5 else frame
@@ -182,7 +226,7 @@ def test_a_stray_header_that_swallows_the_answer_is_recovered_by_the_resend(gate
 def test_realtime_holds_the_last_command_then_cuts_the_motors(gateway, port_offset):
     cfg = make_config(port_offset, end_time=0.6, mode="realtime", speed=1.0, hold_time=0.1)
     g = gateway(cfg)
-    ap = TestAutopilot(port=cfg.vehicles[0].port(cfg.port_offset))
+    ap = HoverAutopilot(port=cfg.vehicles[0].port(cfg.port_offset))
     ap.connect()
     ap.fly(until_t=0.1)  # answers for 0.1 s of sim time, then listens silently
     ap.fly(until_t=10.0, answer=False)
@@ -200,7 +244,7 @@ def test_second_vehicle_in_one_process_has_its_own_port_and_sysid(gateway, port_
     vehicles = [{"instance": i, "initial": {"position": [0.0, 2.0 * i, -5.0]}} for i in range(2)]
     cfg = config_from_mapping({"gateway": {"port_offset": port_offset, "end_time": 0.2}, "vehicle": vehicles})
     g = gateway(cfg)
-    aps = [TestAutopilot(port=4560 + i + port_offset, sysid=i + 1) for i in range(2)]
+    aps = [HoverAutopilot(port=4560 + i + port_offset, sysid=i + 1) for i in range(2)]
     for ap in aps:
         ap.connect()
     import threading

@@ -1,0 +1,273 @@
+"""Lockstep throughput of the gateway over real loopback TCP, and where the time goes.
+
+Prints (all measured here, now, on this machine):
+
+1. the loopback TCP round-trip floor: two processes ping-ponging 100 bytes, blocking;
+2. lockstep steps/s of one vehicle, gateway in this process, an autopilot that answers at
+   once (the fast HIL codec, constant hover controls) in another process;
+3. the share of the gateway's time in fmpy (plant step), in MAVLink encode/decode (sensor
+   frames built, answers parsed) and in sockets (poll/recv/send), from a second, instrumented run;
+4. three vehicles: one gateway process serving all three vs one process per vehicle, the
+   autopilot of all three in one process (as the controller is), total steps/s.
+
+Run: ``python bench/gateway.py [--steps N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import select
+import socket
+import statistics
+import sys
+import time
+from dataclasses import replace
+
+from quadcosim import hil
+from quadcosim.fmu.build import ensure_fmu
+from quadcosim.gateway.config import config_from_mapping
+from quadcosim.ports import free_offset
+
+
+def _pong(port: int, n: int) -> None:
+    srv = socket.create_server(("127.0.0.1", port))
+    conn, _ = srv.accept()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    for _ in range(n):
+        data = conn.recv(4096)
+        if not data:
+            break
+        conn.sendall(data)
+    conn.close()
+    srv.close()
+
+
+def round_trip_floor(n: int = 20000) -> float:
+    """Median-of-5 mean loopback TCP round trip between two blocking processes [µs]."""
+    port = free_offset(1) + 4560
+    p = mp.Process(target=_pong, args=(port, 5 * n))
+    p.start()
+    for _ in range(200):
+        try:
+            c = socket.create_connection(("127.0.0.1", port))
+            break
+        except OSError:
+            time.sleep(0.01)
+    c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    msg = b"x" * 100
+    runs = []
+    for _ in range(5):
+        t = time.perf_counter()
+        for _ in range(n):
+            c.sendall(msg)
+            c.recv(4096)
+        runs.append((time.perf_counter() - t) / n * 1e6)
+    c.close()
+    p.join()
+    return statistics.median(runs)
+
+
+def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
+    """Answer every HIL_STATE_QUATERNION at once with a constant command, on every link, until all close."""
+    socks, parsers, encs = {}, {}, {}
+    for port, sysid in zip(ports, sysids):
+        for _ in range(500):
+            try:
+                s = socket.create_connection(("127.0.0.1", port))
+                break
+            except OSError:
+                time.sleep(0.01)
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        socks[s.fileno()] = s
+        parsers[s.fileno()] = hil.FrameParser(accept_sysid=sysid, accept_msgids=(hil.MSG_HIL_STATE_QUATERNION,))
+        encs[s.fileno()] = hil.Encoder(sysid, hil.AUTOPILOT_COMPONENT_ID)
+    poller = select.poll()
+    for fd in socks:
+        poller.register(fd, select.POLLIN)
+    controls = [omega_frac] * 4
+    unpack_time = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION].unpack_from
+    while socks:
+        for fd, _ in poller.poll(1000):
+            s = socks[fd]
+            try:
+                data = s.recv(65536)
+            except ConnectionResetError:  # the gateway closed at its end time with our last answer unread
+                data = b""
+            if not data:
+                poller.unregister(fd)
+                socks.pop(fd).close()
+                continue
+            for f in parsers[fd].feed(data):
+                s.sendall(hil.encode_hil_actuator_controls(encs[fd], unpack_time(f.payload)[0], controls))
+
+
+def _config(n_vehicles: int, steps: int, offset: int, first: int = 0):
+    vehicles = [{"instance": first + i, "initial": {"position": [0.0, 3.0 * i, -5.0]}} for i in range(n_vehicles)]
+    return config_from_mapping({"gateway": {"port_offset": offset, "end_time": steps * 0.004}, "vehicle": vehicles})
+
+
+def _serve(cfg, fmu) -> None:
+    from quadcosim.gateway.server import serve
+
+    serve(cfg, fmu)
+
+
+class _Timer:
+    """Accumulates wall time of wrapped callables by category."""
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = {}
+
+    def wrap(self, category: str, fn):
+        pc = time.perf_counter
+        total = self.total
+        total.setdefault(category, 0.0)
+
+        def timed(*a, **k):
+            t = pc()
+            try:
+                return fn(*a, **k)
+            finally:
+                total[category] += pc() - t
+
+        return timed
+
+
+def one_vehicle(fmu, steps: int, instrument: bool) -> tuple[float, dict[str, float]]:
+    """Steps/s of one vehicle in this process; with ``instrument``, time by category [s]."""
+    from quadcosim.gateway import server as srv
+    from quadcosim.gateway import vehicle as veh
+
+    offset = free_offset(1)
+    cfg = _config(1, steps, offset)
+    hover = (0.53 * 9.81 / (4 * 3.13e-5)) ** 0.5 / 600.0
+    ap = mp.Process(target=_autopilot, args=([4560 + offset], [1], hover))
+    timer = _Timer()
+    saved = []
+    if instrument:
+        targets = [
+            (veh.Plant, "step", "fmpy (plant step)"),
+            (veh.VehicleSim, "sensor_frames", "MAVLink encode (+ sensor models)"),
+            (veh.VehicleSim, "receive", "MAVLink decode"),
+            (srv._Server, "_send", "sockets (send)"),
+        ]
+        for cls, name, cat in targets:
+            saved.append((cls, name, getattr(cls, name)))
+            setattr(cls, name, timer.wrap(cat, getattr(cls, name)))
+        # recv and poll are C methods of socket/poll objects: time them through the loop's callers
+        orig_read = srv._Server._read
+        saved.append((srv._Server, "_read", orig_read))
+        orig_receive = veh.VehicleSim.receive
+
+        def read(self, link, now):
+            t = time.perf_counter()
+            ok = orig_read(self, link, now)
+            timer.total["sockets (recv)"] = timer.total.get("sockets (recv)", 0.0) + time.perf_counter() - t
+            return ok
+
+        srv._Server._read = read
+        orig_poll = select.poll
+
+        class _TimedPoll:
+            def __init__(self):
+                self.p = orig_poll()
+
+            def register(self, *a):
+                return self.p.register(*a)
+
+            def unregister(self, *a):
+                return self.p.unregister(*a)
+
+            def modify(self, *a):
+                return self.p.modify(*a)
+
+            def poll(self, *a):
+                t = time.perf_counter()
+                r = self.p.poll(*a)
+                timer.total["sockets (poll: waiting for the autopilot)"] = (
+                    timer.total.get("sockets (poll: waiting for the autopilot)", 0.0) + time.perf_counter() - t
+                )
+                return r
+
+        srv.select.poll = _TimedPoll
+        _ = orig_receive
+    try:
+        ap.start()
+        t0 = time.perf_counter()
+        from quadcosim.gateway.server import serve
+
+        summary = serve(cfg, fmu)
+        wall = time.perf_counter() - t0
+    finally:
+        for cls, name, fn in saved:
+            setattr(cls, name, fn)
+        if instrument:
+            srv.select.poll = orig_poll
+        ap.join()
+    n = summary["vehicles"][0]["counters"]["steps"]
+    if instrument:
+        # recv includes decode; report them apart
+        timer.total["sockets (recv)"] -= timer.total.get("MAVLink decode", 0.0)
+        timer.total["total wall"] = wall
+    return n / wall, timer.total
+
+
+def three_vehicles(fmu, steps: int, one_process: bool) -> float:
+    """Total steps/s of three vehicles, one autopilot process for all."""
+    offset = free_offset(3)
+    hover = (0.53 * 9.81 / (4 * 3.13e-5)) ** 0.5 / 600.0
+    cfg = _config(3, steps, offset)
+    if one_process:
+        gws = [mp.Process(target=_serve, args=(cfg, fmu))]
+    else:
+        gws = [mp.Process(target=_serve, args=(replace(cfg, vehicles=(v,)), fmu)) for v in cfg.vehicles]
+    t0 = time.perf_counter()
+    for g in gws:
+        g.start()
+    time.sleep(0.3)  # let every gateway listen (the autopilot retries anyway)
+    t1 = time.perf_counter()
+    ap = mp.Process(target=_autopilot, args=([4560 + offset + i for i in range(3)], [1, 2, 3], hover))
+    ap.start()
+    ap.join()
+    wall = time.perf_counter() - t1
+    for g in gws:
+        g.join()
+    _ = t0
+    return 3 * steps / wall
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=10000, help="lockstep steps per run (default 10000 = 40 s sim)")
+    args = ap.parse_args(argv)
+    mp.set_start_method("fork")
+    fmu = ensure_fmu()
+    print(f"machine: {mp.cpu_count()} cores; python {sys.version.split()[0]}")
+    rtt = round_trip_floor()
+    print(f"loopback TCP round trip, two blocking processes, 100 B: {rtt:.1f} µs  -> floor {1e6 / rtt:,.0f} round trips/s")
+    rates = [one_vehicle(fmu, args.steps, False)[0] for _ in range(3)]
+    best = max(rates)
+    print(
+        f"lockstep, 1 vehicle, autopilot answering at once in another process: {best:,.0f} steps/s "
+        f"(best of 3 runs of {args.steps} steps: {', '.join(f'{r:,.0f}' for r in rates)}); "
+        f"{best * 0.004:.1f}x real time at 250 Hz; target 7,500; "
+        f"{1e6 / best:.1f} µs per step vs {rtt:.1f} µs round-trip floor"
+    )
+    _, shares = one_vehicle(fmu, args.steps, True)
+    wall = shares.pop("total wall")
+    print(f"where the gateway's time goes (instrumented run, {wall:.2f} s wall, {args.steps} steps; instrumentation adds overhead):")
+    accounted = 0.0
+    for k, v in sorted(shares.items(), key=lambda kv: -kv[1]):
+        accounted += v
+        print(f"  {k:45s} {100 * v / wall:5.1f} %  {v / args.steps * 1e6:6.1f} µs/step")
+    print(f"  {'loop, checks, telemetry off, the rest':45s} {100 * (wall - accounted) / wall:5.1f} %  {(wall - accounted) / args.steps * 1e6:6.1f} µs/step")
+    one = three_vehicles(fmu, args.steps // 2, True)
+    many = three_vehicles(fmu, args.steps // 2, False)
+    print(f"3 vehicles, one gateway process: {one:,.0f} steps/s total; one process per vehicle: {many:,.0f} steps/s total")
+    print(f"faster: {'one process for all vehicles' if one >= many else 'one process per vehicle'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

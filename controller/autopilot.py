@@ -1,0 +1,327 @@
+"""The autopilot side of one vehicle's HIL link: a TCP client of its gateway.
+
+:class:`HilClient` connects to the gateway of vehicle ``i`` (the simulator, a TCP server on
+``127.0.0.1:4560 + i + offset``), retrying until it listens, and speaks PX4's side of the
+simulator interface (DESIGN.md, "MAVLink"):
+
+- it reads without blocking into :class:`quadcosim.hil.FrameParser`, which drops garbage
+  (counted) and resynchronises;
+- it exposes the latest decoded state as a :class:`~quadcosim.controller.types.VehicleState`
+  (ground truth from ``HIL_STATE_QUATERNION``, as the paper assumes full state) together with
+  the ``time_usec`` of the sensor frame to answer;
+- :meth:`HilClient.send_controls` answers with ``HIL_ACTUATOR_CONTROLS`` echoing that
+  ``time_usec`` (lockstep flag set, ``SAFETY_ARMED`` when armed);
+- it sends its own ``HEARTBEAT`` at 1 Hz of simulation time;
+- a frame set the gateway re-sends (same ``time_usec``: the gateway lost our answer, e.g. to
+  garbage on the link) is answered again with the same controls.
+
+A *frame set* is what the gateway sends for one simulation time: ``HIL_SENSOR`` followed by
+``HIL_STATE_QUATERNION`` (and ``HIL_GPS`` / ``HEARTBEAT`` when due). It is complete once both
+the sensor and the state message of that time are in.
+
+Controls are rotor speed commands over the rotor limit, ``Ω_cmd / Ω_max``, clipped to [0, 1];
+non-finite values are refused (replaced by the last good value, counted) before they reach
+the wire.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import math
+import socket
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from quadcosim import hil
+from quadcosim.geo import Home
+
+from .types import VehicleState
+
+log = logging.getLogger(__name__)
+
+_RECV_SIZE = 1 << 16
+HEARTBEAT_PERIOD_USEC = 1_000_000
+
+
+class LinkClosed(ConnectionError):
+    """The gateway closed the HIL link (end of its run, or it died)."""
+
+
+def controls_from_omega(omega: Sequence[float] | np.ndarray, omega_max: float) -> tuple[list[float], int]:
+    """Normalised controls ``Ω_cmd / Ω_max`` clipped to [0, 1], and how many were clipped.
+
+    Parameters
+    ----------
+    omega : sequence of 4 float
+        Rotor speed commands Ω1…Ω4 [rad/s].
+    omega_max : float
+        Rotor speed limit [rad/s] (> 0).
+
+    A non-finite command stays non-finite (:meth:`HilClient.send_controls` refuses it).
+
+    Raises
+    ------
+    ValueError
+        If ``omega_max`` is not a positive finite number.
+    """
+    if not (math.isfinite(omega_max) and omega_max > 0.0):
+        raise ValueError(f"omega_max must be a finite rotor speed limit > 0 [rad/s], got {omega_max!r}")
+    out = []
+    clipped = 0
+    for w in omega:
+        u = float(w) / omega_max
+        if u < 0.0 or u > 1.0:
+            clipped += 1
+            u = 0.0 if u < 0.0 else 1.0
+        out.append(u)
+    return out, clipped
+
+
+class HilClient:
+    """The HIL link of one vehicle, autopilot side (TCP client, non-blocking reads).
+
+    Parameters
+    ----------
+    sysid : int
+        MAVLink system id of the vehicle (vehicle ``i`` is ``i + 1``); frames from other
+        systems are dropped and counted.
+    port : int
+        The gateway's TCP port (``quadcosim.ports.hil_port(i, offset)``).
+    host : str
+        The gateway's address.
+    home : Home
+        Geodetic origin of NED, as the gateway's (positions arrive as lat/lon/alt).
+    name : str
+        For messages.
+
+    Attributes
+    ----------
+    counters : dict
+        ``frame_sets`` (complete sets received), ``repeats`` (re-sent sets seen again),
+        ``answers`` (HIL_ACTUATOR_CONTROLS sent), ``reanswers`` (answers to re-sent sets),
+        ``heartbeats_sent``, ``controls_clipped``, ``controls_refused``.
+    """
+
+    def __init__(self, sysid: int, port: int, host: str = "127.0.0.1", home: Home | None = None, name: str = "") -> None:
+        self.sysid = int(sysid)
+        self.port = int(port)
+        self.host = host
+        self.home = home if home is not None else Home()
+        self.name = name or f"sysid {sysid}"
+        self.sock: socket.socket | None = None
+        self.encoder = hil.Encoder(self.sysid, hil.AUTOPILOT_COMPONENT_ID)
+        self.parser = hil.FrameParser(
+            accept_sysid=self.sysid,
+            accept_msgids=(hil.MSG_HIL_SENSOR, hil.MSG_HIL_STATE_QUATERNION, hil.MSG_HIL_GPS, hil.MSG_HEARTBEAT),
+        )
+        self.closed = False
+        #: time_usec of the latest complete frame set (-1: none yet)
+        self.time_usec = -1
+        self.state: VehicleState | None = None
+        self.sample: hil.StateSample | None = None
+        self.sensor: hil.SensorSample | None = None
+        self.gps: hil.GpsSample | None = None
+        self._sensor_usec = -1
+        self._state_usec = -1
+        self._answered_usec = -1
+        self._last_answer = b""
+        self._pending_repeat = False
+        self._hb_next = 0
+        self._good = [0.0, 0.0, 0.0, 0.0]
+        self.counters = dict(frame_sets=0, repeats=0, answers=0, reanswers=0, heartbeats_sent=0,
+                             controls_clipped=0, controls_refused=0)  # fmt: skip
+
+    # -- connection ------------------------------------------------------------------------------
+
+    def connect(self, timeout: float = 30.0, retry: float = 0.05) -> None:
+        """Connect to the gateway, retrying until it listens or ``timeout`` [s wall] passes.
+
+        Raises
+        ------
+        ConnectionError
+            Naming the vehicle, the address and the fix, when no gateway listened in time.
+        """
+        deadline = time.monotonic() + timeout
+        last: OSError | None = None
+        while True:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            try:
+                s.connect((self.host, self.port))
+            except OSError as exc:
+                s.close()
+                last = exc
+                if time.monotonic() >= deadline:
+                    raise ConnectionError(
+                        f"{self.name}: no gateway listens on {self.host}:{self.port} after {timeout:g} s "
+                        f"({exc.strerror or exc}); start the gateway first or check the port offset"
+                    ) from last
+                time.sleep(retry)
+                continue
+            break
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        s.setblocking(False)
+        self.sock = s
+        self.closed = False
+        log.info("%s: connected to gateway %s:%d", self.name, self.host, self.port)
+
+    def fileno(self) -> int:
+        return self.sock.fileno() if self.sock is not None else -1
+
+    def close(self) -> None:
+        """Close the link (idempotent)."""
+        if self.sock is not None:
+            try:
+                self.sock.close()
+            except OSError:
+                pass
+            self.sock = None
+        self.closed = True
+
+    # -- receiving -------------------------------------------------------------------------------
+
+    def receive(self) -> bool:
+        """Read what is there without blocking; True when a new or repeated frame set is complete.
+
+        Raises
+        ------
+        LinkClosed
+            When the gateway closed the connection.
+        """
+        if self.sock is None:
+            raise LinkClosed(f"{self.name}: not connected")
+        got = False
+        while True:
+            try:
+                data = self.sock.recv(_RECV_SIZE)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                self.close()
+                raise LinkClosed(f"{self.name}: HIL link to {self.host}:{self.port} lost ({exc.strerror or exc})") from exc
+            if not data:
+                self.close()
+                raise LinkClosed(f"{self.name}: gateway {self.host}:{self.port} closed the HIL link")
+            if self.feed(data):
+                got = True
+            if len(data) < _RECV_SIZE:
+                break
+        return got
+
+    def feed(self, data: bytes) -> bool:
+        """Decode bytes from the gateway (no socket); True when a frame set became complete."""
+        got = False
+        for frame in self.parser.feed(data):
+            mid = frame.msgid
+            if mid == hil.MSG_HIL_SENSOR:
+                s = hil.decode_hil_sensor(frame.payload)
+                self.sensor = s
+                self._sensor_usec = s.time_usec
+            elif mid == hil.MSG_HIL_STATE_QUATERNION:
+                st = hil.decode_hil_state_quaternion(frame.payload, self.home)
+                self.sample = st
+                self._state_usec = st.time_usec
+            elif mid == hil.MSG_HIL_GPS:
+                self.gps = hil.decode_hil_gps(frame.payload)
+                continue
+            else:
+                continue
+            if self._sensor_usec == self._state_usec and self._sensor_usec >= 0:
+                t_us = self._sensor_usec
+                if t_us == self.time_usec:
+                    # The gateway re-sent the set: our answer was lost. Answer it again.
+                    self.counters["repeats"] += 1
+                    self._pending_repeat = True
+                    got = True
+                elif t_us > self.time_usec:
+                    self.time_usec = t_us
+                    self.state = self.sample.vehicle_state()
+                    self.counters["frame_sets"] += 1
+                    got = True
+        return got
+
+    @property
+    def fresh(self) -> bool:
+        """A complete frame set is waiting for its answer."""
+        return self.time_usec >= 0 and self.time_usec != self._answered_usec
+
+    @property
+    def t(self) -> float:
+        """Simulation time of the latest frame set [s]."""
+        return self.time_usec * 1e-6
+
+    def answer_repeat(self) -> bool:
+        """Send the last answer again if the gateway re-sent the frame set it answered."""
+        if self._pending_repeat:
+            self._pending_repeat = False
+            if self._answered_usec == self.time_usec and self._last_answer:
+                self._send(self._last_answer)
+                self.counters["reanswers"] += 1
+                return True
+        return False
+
+    # -- sending ----------------------------------------------------------------------------------
+
+    def send_controls(self, controls: Sequence[float], armed: bool = True, lockstep: bool = True) -> None:
+        """Answer the current frame set with ``HIL_ACTUATOR_CONTROLS``.
+
+        Parameters
+        ----------
+        controls : sequence of 4 float
+            Rotor commands Ω_cmd / Ω_max; clipped to [0, 1]; a non-finite value is refused and
+            replaced by that rotor's last good value (counted in ``controls_refused``).
+        armed : bool
+            ``MAV_MODE_FLAG_SAFETY_ARMED``; disarmed rotors are stopped by the gateway.
+        lockstep : bool
+            ``flags`` bit 0.
+        """
+        good = self._good
+        values = []
+        for k in range(4):
+            u = float(controls[k])
+            if not math.isfinite(u):
+                self.counters["controls_refused"] += 1
+                log.warning("%s: control %d is %r at t = %.3f s; sending its last good value %.4f", self.name, k, u, self.t, good[k])
+                u = good[k]
+            elif u < 0.0 or u > 1.0:
+                self.counters["controls_clipped"] += 1
+                u = 0.0 if u < 0.0 else 1.0
+            good[k] = u
+            values.append(u)
+        t_us = self.time_usec
+        frame = hil.encode_hil_actuator_controls(self.encoder, t_us, values, armed=armed, lockstep=lockstep)
+        if t_us >= self._hb_next:
+            self._hb_next = (t_us // HEARTBEAT_PERIOD_USEC + 1) * HEARTBEAT_PERIOD_USEC
+            frame += hil.encode_heartbeat(self.encoder, hil.autopilot_heartbeat(armed))
+            self.counters["heartbeats_sent"] += 1
+        self._last_answer = frame
+        self._answered_usec = t_us
+        self._pending_repeat = False
+        self.counters["answers"] += 1
+        self._send(frame)
+
+    def _send(self, data: bytes) -> None:
+        sock = self.sock
+        if sock is None:
+            raise LinkClosed(f"{self.name}: not connected")
+        view = memoryview(data)
+        deadline = None
+        while view:
+            try:
+                n = sock.send(view)
+            except BlockingIOError:
+                # the gateway is not reading; wait briefly rather than lose the answer
+                if deadline is None:
+                    deadline = time.monotonic() + 5.0
+                elif time.monotonic() > deadline:
+                    raise LinkClosed(f"{self.name}: gateway stopped reading the HIL link") from None
+                time.sleep(0.001)
+                continue
+            except OSError as exc:
+                self.close()
+                if exc.errno in (errno.EPIPE, errno.ECONNRESET):
+                    raise LinkClosed(f"{self.name}: gateway {self.host}:{self.port} closed the HIL link") from exc
+                raise LinkClosed(f"{self.name}: HIL link lost ({exc.strerror or exc})") from exc
+            view = view[n:]

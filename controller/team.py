@@ -1,0 +1,418 @@
+"""The controller process: the autopilot of every team vehicle, flying them in lockstep.
+
+Run as ``python -m quadcosim.controller.team --config RUN.toml`` (the scenario runner does) or
+call :func:`fly_team`. It connects to each team vehicle's gateway over its HIL link
+(:class:`~quadcosim.controller.autopilot.HilClient`), builds one
+:class:`~quadcosim.controller.cascade.Cascade` per vehicle (nominal parameters from the vehicle
+definition, inner loop ``anfis`` or ``backstepping``) and the
+:class:`~quadcosim.controller.planner.TeamPlanner`, and flies:
+
+**Lockstep for the team.** Each step gathers every vehicle's frame set for the same simulation
+time (nothing is sent until all are in), learns the obstacles' positions for that time from
+their broadcasts (:class:`~quadcosim.controller.obstacle_pilot.TrafficReceiver`), runs the
+planner and the cascades, and only then answers every vehicle: all answers go out before the
+next gather, so the team shares one round trip per step instead of paying one per vehicle.
+The result depends only on the bytes received, so a run is deterministic.
+
+**Real time** (gateways pacing the plant to the wall clock): every frame set is answered as
+soon as it arrives, with the latest state of the others for the planner.
+
+Start ``hover``: the gateways start the vehicles in flight, armed from the first answer.
+Start ``ground``: the vehicles rest on the ground, are armed at the first answer and take off
+along the planner's climb to the formation altitude (mode ``takeoff``), then fly.
+
+Per vehicle it writes the raw control CSV (:mod:`.telemetry_log`) and, every ~0.2 s of wall
+time, a status file (JSON: ``t`` [s], ``steps``, ``phase``) for the progress bar. Exit status:
+0 done, 2 bad config, 3 a link failed (its message on stderr and in the status file), 130
+interrupted.
+
+Run config (TOML, all paths relative to the working directory, which is the results folder)::
+
+    scenario = "scenario.toml"     # the scenario as run
+    port_offset = 0                # HIL port of vehicle i: 4560 + i + offset
+    traffic_port = 14560           # UDP port where obstacle broadcasts arrive (offset included)
+    controller = "anfis"           # inner loop override ("" = the scenario's)
+    raw_dir = "raw"                # control CSVs: raw/<sysid>_<name>.control.csv
+    status_file = ".run/status.json"
+    connect_timeout = 60.0         # s wall, waiting for a gateway to listen
+    frame_timeout = 30.0           # s wall, waiting for a frame set before giving up
+    broadcast_wait = 30.0          # s wall, waiting for an obstacle broadcast before going on
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import select
+import signal
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from quadcosim import ports
+from quadcosim.geo import Home
+
+from .autopilot import HilClient, LinkClosed, controls_from_omega
+from .cascade import Cascade, CascadeOutput
+from .params import NominalParams
+from .position import PositionController
+from .telemetry_log import ControlLog
+from .types import VehicleState
+
+log = logging.getLogger(__name__)
+
+INNER_LOOPS = ("anfis", "backstepping")
+#: traffic (obstacle broadcast) port before the offset; outside every port of quadcosim.ports
+TRAFFIC_BASE = 14560
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The controller process's settings (see the module docstring for each key)."""
+
+    scenario: str = "scenario.toml"
+    port_offset: int = 0
+    traffic_port: int = TRAFFIC_BASE
+    controller: str = ""
+    raw_dir: str = "raw"
+    status_file: str = ".run/status.json"
+    connect_timeout: float = 60.0
+    frame_timeout: float = 30.0
+    broadcast_wait: float = 30.0
+
+
+def load_run_config(path: str | Path) -> RunConfig:
+    """Read a run config TOML; unknown keys and wrong types raise ValueError naming the key."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the run config: {exc}") from exc
+    known = {f.name: f for f in fields(RunConfig)}
+    errors = []
+    kwargs = {}
+    for key, value in raw.items():
+        f = known.get(key)
+        if f is None:
+            errors.append(f"{key}: unknown key; allowed: {', '.join(known)}")
+            continue
+        want = type(getattr(RunConfig(), key))
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, want) or isinstance(value, bool):
+            errors.append(f"{key}: must be {want.__name__}, got {value!r}")
+            continue
+        kwargs[key] = value
+    cfg = RunConfig(**kwargs)
+    if cfg.controller and cfg.controller not in INNER_LOOPS:
+        errors.append(f"controller: {cfg.controller!r} is not an inner loop; allowed: {', '.join(INNER_LOOPS)} or \"\"")
+    if errors:
+        raise ValueError(f"{path}: " + "; ".join(errors))
+    return cfg
+
+
+def dump_run_config(cfg: RunConfig) -> str:
+    """TOML text of a run config."""
+    import tomli_w
+
+    return tomli_w.dumps({f.name: getattr(cfg, f.name) for f in fields(cfg)})
+
+
+# -- building the controllers ---------------------------------------------------------------
+
+
+def nominal_params(vehicle: str) -> NominalParams:
+    """The autopilot's nominal parameters from vehicle definition ``vehicle`` (as the plant reads it)."""
+    from quadcosim.vehicle import VehicleError, load_vehicle
+
+    try:
+        values = load_vehicle(vehicle)
+    except VehicleError:
+        # scenario names the ICRA 2005 set "icra2005"; its file is os4_icra2005.toml
+        values = load_vehicle(f"os4_{vehicle}")
+    return NominalParams.from_mapping(values)
+
+
+def make_inner_loop(kind: str, params: NominalParams):
+    """The inner loop ``kind`` (``anfis`` or ``backstepping``) for a vehicle of ``params``."""
+    if kind == "anfis":
+        from .anfis_controller import AnfisAttitudeController
+
+        return AnfisAttitudeController(params)
+    if kind == "backstepping":
+        from .attitude import BacksteppingAttitude
+
+        return BacksteppingAttitude(params)
+    raise ValueError(f"inner loop {kind!r} is unknown; allowed: {', '.join(INNER_LOOPS)}")
+
+
+def build_cascade(vehicle: str, inner: str) -> Cascade:
+    """One vehicle's cascade: default outer loop, inner loop ``inner``, nominal params of ``vehicle``."""
+    p = nominal_params(vehicle)
+    return Cascade(p, PositionController(p), make_inner_loop(inner, p))
+
+
+# -- the lockstep exchange ---------------------------------------------------------------------
+
+
+class FleetLink:
+    """The HIL links of several vehicles, gathered together.
+
+    Parameters
+    ----------
+    clients : sequence of HilClient
+        Connected clients.
+    frame_timeout : float
+        Wall seconds to wait for a frame set before :meth:`gather` raises.
+    """
+
+    def __init__(self, clients: Sequence[HilClient], frame_timeout: float = 30.0) -> None:
+        self.clients = list(clients)
+        self.frame_timeout = frame_timeout
+        self.poller = select.poll()
+        self.by_fd = {}
+        for c in self.clients:
+            self.poller.register(c.fileno(), select.POLLIN)
+            self.by_fd[c.fileno()] = c
+        self.wait_time = 0.0
+
+    def gather(self, need_all: bool = True, timeout: float | None = None) -> list[int]:
+        """Wait until every client (or, with ``need_all=False``, any) has a fresh frame set.
+
+        Re-sent frame sets are answered again on the way. Returns the indices of fresh clients.
+
+        Raises
+        ------
+        LinkClosed
+            A gateway closed its link.
+        TimeoutError
+            No frame set within ``frame_timeout`` (names the vehicles waited for).
+        """
+        t0 = time.monotonic()
+        limit = self.frame_timeout if timeout is None else timeout
+        clients = self.clients
+        while True:
+            fresh = [i for i, c in enumerate(clients) if c.fresh]
+            if (len(fresh) == len(clients)) if need_all else fresh:
+                self.wait_time += time.monotonic() - t0
+                return fresh
+            waited = time.monotonic() - t0
+            if waited > limit:
+                missing = ", ".join(c.name for c in clients if not c.fresh)
+                raise TimeoutError(f"no sensor frames from {missing} for {limit:g} s (t = {clients[0].t:.3f} s)")
+            for fd, _ev in self.poller.poll(min(100.0, (limit - waited) * 1000.0 + 1.0)):
+                c = self.by_fd[fd]
+                if c.receive():
+                    c.answer_repeat()
+
+    def close(self) -> None:
+        for c in self.clients:
+            c.close()
+
+
+# -- status file ------------------------------------------------------------------------------
+
+
+class Status:
+    """The progress/status file the runner reads (JSON, written atomically)."""
+
+    def __init__(self, path: str | Path | None, every: float = 0.2) -> None:
+        self.path = Path(path) if path else None
+        self.every = every
+        self._next = 0.0
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def write(self, force: bool = False, **data: object) -> None:
+        if self.path is None:
+            return
+        now = time.monotonic()
+        if not force and now < self._next:
+            return
+        self._next = now + self.every
+        tmp = self.path.with_name(self.path.name + f".tmp{os.getpid()}")
+        tmp.write_text(json.dumps(data), encoding="utf-8")
+        os.replace(tmp, self.path)
+
+
+# -- the team -------------------------------------------------------------------------------------
+
+
+@dataclass
+class TeamTiming:
+    """Wall time [s] the process spent, by part."""
+
+    steps: int = 0
+    wall: float = 0.0
+    wait: float = 0.0
+    planner: float = 0.0
+    cascades: float = 0.0
+    traffic: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "planner", "cascades", "traffic")}
+        if self.steps:
+            d["per_step_us"] = 1e6 * self.wall / self.steps
+            d["per_step_control_us"] = 1e6 * (self.planner + self.cascades) / self.steps
+        return d
+
+
+#: hook called every control step for each team vehicle: (index, state, output, armed, mode)
+StepHook = Callable[[int, VehicleState, CascadeOutput, bool, str], None]
+
+
+def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Callable[[], bool] | None = None) -> TeamTiming:
+    """Fly the scenario's team until its duration; return where the wall time went.
+
+    Parameters
+    ----------
+    scenario : quadcosim.scenario.Scenario
+    cfg : RunConfig
+    hooks : sequence of StepHook
+        Called after each control step per vehicle (e.g. one ground-station link per vehicle
+        publishing the vehicle's state and polling for requests).
+    stop : callable, optional
+        Polled every step; True ends the flight early (as Ctrl-C does).
+
+    Raises
+    ------
+    LinkClosed, TimeoutError, ConnectionError
+        A link failed; the message names the vehicle.
+    """
+    from .obstacle_pilot import TrafficReceiver
+    from .planner import TeamPlanner
+
+    inner = cfg.controller or scenario.controller
+    lockstep = scenario.mode == "lockstep"
+    dt = scenario.dt
+    dt_usec = int(round(dt * 1e6))
+    end_usec = scenario.steps * dt_usec
+    home = Home(scenario.home.lat, scenario.home.lon, scenario.home.alt)
+    team = scenario.team
+    status = Status(cfg.status_file)
+    timing = TeamTiming()
+    status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
+
+    cascades = [build_cascade(v.vehicle, inner) for v in team]
+    omega_max = [c.params.omega_max for c in cascades]
+    planner = TeamPlanner(scenario)
+    logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, dt) for i, v in enumerate(team)]
+    traffic = TrafficReceiver(scenario, cfg.traffic_port, cfg.port_offset, home) if scenario.moving_obstacles else None
+    clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})") for i, v in enumerate(team)]
+    fleet = None
+    t_wall0 = time.monotonic()
+    try:
+        deadline = time.monotonic() + cfg.connect_timeout
+        for c in clients:
+            c.connect(timeout=max(0.1, deadline - time.monotonic()))
+        fleet = FleetLink(clients, cfg.frame_timeout)
+        status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
+        ground = scenario.start == "ground"
+        climb = planner.climb_time if ground else 0.0
+        states: list[VehicleState | None] = [None] * len(team)
+        t_wall0 = time.monotonic()
+        while True:
+            if stop is not None and stop():
+                break
+            fresh = fleet.gather(need_all=lockstep or any(s is None for s in states))
+            for i in fresh:
+                states[i] = clients[i].state
+            if lockstep:
+                t_us = clients[0].time_usec
+                for c in clients:
+                    if c.time_usec != t_us:
+                        raise RuntimeError(
+                            f"lockstep broken: {c.name} is at t = {c.t:.6f} s, {clients[0].name} at {t_us / 1e6:.6f} s"
+                        )
+            else:
+                t_us = max(clients[i].time_usec for i in fresh)
+            t = t_us / 1e6
+            a = time.perf_counter()
+            tracks = traffic.tracks_at(t_us, cfg.broadcast_wait) if traffic is not None else None
+            b = time.perf_counter()
+            refs = planner.update(t, states, tracks)
+            c_ = time.perf_counter()
+            mode = "takeoff" if t < climb else planner.mode
+            for i in fresh:
+                out = cascades[i].step(states[i], refs[i], dt)
+                u, _ = controls_from_omega(out.omega, omega_max[i])
+                clients[i].send_controls(u, armed=True, lockstep=lockstep)
+                cmd = out.commands
+                logs[i].write(clients[i].time_usec, refs[i].position, out.attitude_ref.euler,
+                              (cmd.U1, cmd.U2, cmd.U3, cmd.U4), out.omega, mode)  # fmt: skip
+                for hook in hooks:
+                    hook(i, states[i], out, True, mode)
+            d = time.perf_counter()
+            timing.traffic += b - a
+            timing.planner += c_ - b
+            timing.cascades += d - c_
+            timing.steps += 1
+            status.write(phase="flying", t=t, steps=timing.steps, duration=scenario.duration)
+            if t_us >= end_usec:
+                break
+    finally:
+        timing.wall = time.monotonic() - t_wall0
+        if fleet is not None:
+            timing.wait = fleet.wait_time
+        for lg in logs:
+            lg.close()
+        for c in clients:
+            c.close()
+        if traffic is not None:
+            traffic.close()
+        for ev in planner.events:
+            log.info("planner t = %.2f s: %s: %s", ev.t, ev.kind, ev.detail)
+    status.write(force=True, phase="done", t=scenario.duration, steps=timing.steps, duration=scenario.duration,
+                 timing=timing.as_dict(), events=[[e.t, e.kind, e.detail] for e in planner.events])  # fmt: skip
+    return timing
+
+
+# -- process entry ---------------------------------------------------------------------------------
+
+
+def _install_term_handler() -> None:
+    def on_term(signum, frame):  # noqa: ARG001
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m quadcosim.controller.team --config RUN.toml``; see the module docstring."""
+    parser = argparse.ArgumentParser(prog="python -m quadcosim.controller.team", description=__doc__.splitlines()[0])
+    parser.add_argument("--config", required=True, help="run config TOML (see the module docstring)")
+    parser.add_argument("-v", "--verbose", action="count", default=0)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(name)s %(levelname)s: %(message)s")
+    _install_term_handler()
+    from quadcosim.scenario import ScenarioError, load_scenario
+
+    try:
+        cfg = load_run_config(args.config)
+        scenario = load_scenario(cfg.scenario)
+    except (ValueError, ScenarioError) as exc:
+        print(f"controller: {exc}", file=sys.stderr)
+        return 2
+    status = Status(cfg.status_file)
+    try:
+        fly_team(scenario, cfg)
+    except KeyboardInterrupt:
+        status.write(force=True, phase="interrupted")
+        return 130
+    except (LinkClosed, TimeoutError, ConnectionError, RuntimeError, ValueError) as exc:
+        print(f"controller: {exc}", file=sys.stderr)
+        status.write(force=True, phase="error", error=str(exc))
+        return 3
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

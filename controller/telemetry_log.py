@@ -1,0 +1,75 @@
+"""The controller's side of a vehicle's telemetry: one CSV row per control step it answered.
+
+Columns (as :mod:`quadcosim.results` merges them with the gateway's plant CSV)::
+
+    t                                  simulation time of the answered sensor frame [s]
+    x_ref y_ref z_ref                  position reference the outer loop tracked, NED [m]
+    phi_ref theta_ref psi_ref          attitude reference the inner loop tracked, ZYX [rad]
+    U1 U2 U3 U4                        requested virtual controls [N, N, N, N·m]
+    omega_cmd_1 … omega_cmd_4          rotor speed commands after the mixer [rad/s]
+    mode                               what the vehicle was doing (text, e.g. "formation")
+
+``t`` is written as ``time_usec / 1e6`` of the sensor frame, which is the time key the merge
+joins on. Numbers are written with ``repr`` (shortest round-trip text), so two identical runs
+give identical files.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TextIO
+
+COLUMNS: tuple[str, ...] = (
+    "t", "x_ref", "y_ref", "z_ref", "phi_ref", "theta_ref", "psi_ref",
+    "U1", "U2", "U3", "U4", "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4", "mode",
+)  # fmt: skip
+
+
+class ControlLog:
+    """Writes one vehicle's control CSV.
+
+    Parameters
+    ----------
+    path : path-like
+        The file (its folder is created).
+    every : int
+        Write every ``every``-th step only (the scenario's ``results.decimation``; the plant CSV
+        uses the same, so rows match). Steps are counted from ``time_usec / dt_usec``.
+    dt : float
+        Control step [s], to count steps from time stamps.
+    """
+
+    def __init__(self, path: str | Path, every: int = 1, dt: float = 0.004) -> None:
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ValueError(f"every must be an integer >= 1 (write every n-th step), got {every!r}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.every = every
+        self.dt_usec = int(round(dt * 1e6))
+        self._f: TextIO | None = open(self.path, "w", encoding="ascii", buffering=1 << 16)  # noqa: SIM115
+        self._f.write(",".join(COLUMNS) + "\n")
+        self.rows = 0
+
+    def write(self, time_usec: int, pos_ref, att_ref, commands, omega, mode: str) -> None:
+        """Add the row of the step answering the sensor frame stamped ``time_usec`` [µs].
+
+        ``pos_ref`` (3,) [m], ``att_ref`` (3,) [rad], ``commands`` (U1..U4), ``omega`` (4,) [rad/s].
+        """
+        f = self._f
+        if f is None:
+            return
+        if self.every > 1 and (time_usec // self.dt_usec) % self.every:
+            return
+        vals = [time_usec / 1e6, *pos_ref, *att_ref, *commands, *omega]
+        f.write(",".join(repr(float(v)) for v in vals) + "," + mode + "\n")
+        self.rows += 1
+
+    def flush(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+
+    def close(self) -> None:
+        """Flush and close (idempotent)."""
+        if self._f is not None:
+            self._f.close()
+            self._f = None

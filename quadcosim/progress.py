@@ -1,0 +1,71 @@
+"""A one-line progress bar on stderr: simulated time, speed as a multiple of real time, ETA.
+
+No dependency: on a terminal the line is redrawn in place (``\\r``); on anything else a plain
+line is written at most every ``plain_every`` wall seconds, so logs stay short.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+class ProgressBar:
+    """Progress of a run of ``total`` simulated seconds.
+
+    Parameters
+    ----------
+    total : float
+        Simulated duration [s].
+    stream : text stream
+        Default ``sys.stderr``.
+    width : int
+        Characters of the bar.
+    label : str
+        Shown before the bar.
+    plain_every : float
+        Wall seconds between lines when ``stream`` is not a terminal.
+    """
+
+    def __init__(self, total: float, stream: TextIO | None = None, width: int = 30, label: str = "", plain_every: float = 10.0) -> None:
+        self.total = max(float(total), 1e-9)
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.label = label
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.plain_every = plain_every
+        self.t0 = time.monotonic()
+        self._last_plain = -1e9
+        self._shown = False
+        self.note = ""
+
+    def line(self, t_sim: float, wall: float) -> str:
+        """The text of the bar at simulated time ``t_sim`` [s] after ``wall`` seconds."""
+        frac = min(max(t_sim / self.total, 0.0), 1.0)
+        n = int(round(frac * self.width))
+        speed = t_sim / wall if wall > 0 else 0.0
+        eta = (self.total - t_sim) / speed if speed > 0 else float("nan")
+        eta_txt = f"{eta:5.0f} s" if eta == eta else "    ? s"
+        bar = "#" * n + "." * (self.width - n)
+        head = f"{self.label} " if self.label else ""
+        tail = f"  {self.note}" if self.note else ""
+        return f"{head}[{bar}] {t_sim:7.2f}/{self.total:.2f} s sim  x{speed:6.1f} real time  ETA {eta_txt}{tail}"
+
+    def update(self, t_sim: float) -> None:
+        """Redraw for simulated time ``t_sim`` [s]."""
+        wall = time.monotonic() - self.t0
+        if self.tty:
+            self.stream.write("\r" + self.line(t_sim, wall) + "\x1b[K")
+            self.stream.flush()
+            self._shown = True
+        elif wall - self._last_plain >= self.plain_every:
+            self._last_plain = wall
+            self.stream.write(self.line(t_sim, wall) + "\n")
+            self.stream.flush()
+
+    def finish(self, t_sim: float) -> None:
+        """Draw the final state and end the line."""
+        wall = time.monotonic() - self.t0
+        self.stream.write(("\r" if self.tty else "") + self.line(t_sim, wall) + ("\x1b[K" if self.tty else "") + "\n")
+        self.stream.flush()
