@@ -150,19 +150,20 @@ class Blend:
 
     def _polar(self, t: float) -> np.ndarray:
         lam = smoothstep5((t - self.t0) / self.duration)[0]
-        pa = self.a(t)[0]
-        pb = self.b(t)[0]
+        ax, ay, az = (float(v) for v in self.a(t)[0])
+        bx, by, bz = (float(v) for v in self.b(t)[0])
         c = self.about(t)[0]  # type: ignore[misc]
-        ra, rb = pa[:2] - c[:2], pb[:2] - c[:2]
-        rho_a, rho_b = float(np.hypot(*ra)), float(np.hypot(*rb))
+        cx, cy = float(c[0]), float(c[1])
+        rax, ray, rbx, rby = ax - cx, ay - cy, bx - cx, by - cy
+        rho_a, rho_b = math.hypot(rax, ray), math.hypot(rbx, rby)
+        z = az + lam * (bz - az)
         if rho_a < 1e-6 or rho_b < 1e-6:
-            return pa + lam * (pb - pa)
-        ang_a, ang_b = math.atan2(ra[1], ra[0]), math.atan2(rb[1], rb[0])
-        dang = (ang_b - ang_a + math.pi) % (2 * math.pi) - math.pi
+            return np.array([ax + lam * (bx - ax), ay + lam * (by - ay), z])
+        ang_a = math.atan2(ray, rax)
+        dang = (math.atan2(rby, rbx) - ang_a + math.pi) % (2 * math.pi) - math.pi
         rho = rho_a + lam * (rho_b - rho_a)
         ang = ang_a + lam * dang
-        z = pa[2] + lam * (pb[2] - pa[2])
-        return np.array([c[0] + rho * math.cos(ang), c[1] + rho * math.sin(ang), z])
+        return np.array([cx + rho * math.cos(ang), cy + rho * math.sin(ang), z])
 
 
 def hold(point: Sequence[float]) -> RefFn:

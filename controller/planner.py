@@ -141,6 +141,9 @@ class TeamPlanner:
             rel = np.array([self.team[i].position[0], self.team[i].position[1], z_form]) - leader0
             start = self._carried_fn(rel)
             target = self._cruise_fn(k)
+            if np.linalg.norm(start(join_t0)[0] - target(join_t0)[0]) < 1e-9:
+                self._fn[i] = target  # already in its slot
+                continue
             make = lambda T, start=start, target=target: Blend(start, target, join_t0, T, about=self._leader_fn)  # noqa: E731
             T = transition_time(make, join_t0, self.form.join_time, self.limit)
             self._fn[i] = make(T)

@@ -21,12 +21,12 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from quadcosim import hil
+from quadcosim.vehicle import load_vehicle
 
 from .config import GatewayConfig, VehicleConfig
 from .disturbances import DisturbanceSchedule, WindModel
@@ -39,13 +39,6 @@ log = logging.getLogger(__name__)
 #: Columns of the plant telemetry CSV: time [s], every FMU output (SI), applied rotor commands [rad/s].
 TELEMETRY_COLUMNS = ("t",) + OUTPUT_NAMES + ("omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4")
 
-# Published parameter sets of DESIGN.md, used when no vehicle-definition loader is installed.
-# "os4" is the FMU's own default set (Bouabdallah's OS4 simulator constants).
-_BUILTIN_VEHICLES: dict[str, dict[str, float]] = {
-    "os4": {},
-    "icra2005": {"m": 0.65, "l": 0.23, "Ixx": 7.5e-3, "Iyy": 7.5e-3, "Izz": 1.3e-2, "Jr": 6e-5},
-}
-
 _I = OUTPUT_INDEX
 _Q = (_I["qw"], _I["qx"], _I["qy"], _I["qz"])
 _W = (_I["p"], _I["q"], _I["r"])
@@ -55,23 +48,8 @@ _A = (_I["acc_x"], _I["acc_y"], _I["acc_z"])
 
 
 def vehicle_parameters(name: str) -> dict[str, float]:
-    """FMU parameters of vehicle definition ``name`` (via ``quadcosim.vehicle.load_vehicle`` when present)."""
-    try:
-        from quadcosim.vehicle import load_vehicle  # type: ignore[import-not-found]
-    except ImportError:
-        load_vehicle = None
-    if load_vehicle is not None:
-        v = load_vehicle(name)
-        for attr in ("plant", "parameters", "plant_parameters"):
-            if hasattr(v, attr):
-                v = getattr(v, attr)
-                break
-        if isinstance(v, Mapping):
-            return {str(k): float(x) for k, x in v.items()}
-        return {str(k): float(x) for k, x in dict(v).items()}
-    if name not in _BUILTIN_VEHICLES:
-        raise ValueError(f"unknown vehicle definition {name!r}; built in: {', '.join(_BUILTIN_VEHICLES)}")
-    return dict(_BUILTIN_VEHICLES[name])
+    """FMU parameters [SI, FMU names] of vehicle definition ``name`` (packaged name or path)."""
+    return dict(load_vehicle(name))
 
 
 class _WarnOnce:

@@ -157,6 +157,23 @@ def test_obstacle_beside_the_corridor_is_left_alone() -> None:
     assert [e.kind for e in f.planner.events][-1] == "obstacle_clear"
 
 
+def test_obstacle_clear_of_the_leader_but_not_of_the_triangle_gives_a_line_without_detour() -> None:
+    sc = load_scenario(SCENARIOS / "paper_scenario2_static.toml")
+    data = _as_dict(sc)
+    # centre 11 m to the right: the leader's path misses R = 10.4 m, the +5 m follower would not
+    data["obstacles"][0].update(y_min=9.0, y_max=13.0)
+    sc2 = parse_scenario(data)
+    f = fly(sc2)
+    kinds = [e.kind for e in f.planner.events]
+    assert "line_formation" in kinds and "bypass_planned" not in kinds
+    np.testing.assert_allclose(f.pos[:, 0, 1], 0.0, atol=1e-9)  # the leader keeps its path
+    circle = circumscribed_circle(30.0, 40.0, 9.0, 13.0)
+    d = np.linalg.norm(f.pos[:, :, :2] - np.asarray(circle.center), axis=2)
+    assert d.min() >= circle.radius + sc2.avoidance.safety_distance - 1e-9
+    leader, f1, f2 = f.pos[-1]
+    np.testing.assert_allclose(f1 - leader, [-5.0, 5.0, 0.0], atol=1e-6)
+
+
 def test_moving_obstacles_keep_the_protected_distance() -> None:
     sc = load_scenario(SCENARIOS / "paper_scenario2_moving.toml")
     f = fly(sc)
