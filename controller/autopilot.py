@@ -30,13 +30,14 @@ import errno
 import logging
 import math
 import socket
+import struct
 import time
 from collections.abc import Sequence
 
 import numpy as np
 
 from quadcosim import hil
-from quadcosim.geo import Home
+from quadcosim.geo import Home, geodetic_to_ned
 
 from .types import VehicleState
 
@@ -44,6 +45,32 @@ log = logging.getLogger(__name__)
 
 _RECV_SIZE = 1 << 16
 HEARTBEAT_PERIOD_USEC = 1_000_000
+
+
+_U64 = struct.Struct("<Q")
+_STATE = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION]
+
+
+def state_from_payload(payload: bytes, home: Home) -> VehicleState:
+    """The :class:`VehicleState` of a (zero-padded) ``HIL_STATE_QUATERNION`` payload.
+
+    The same values as ``hil.decode_hil_state_quaternion(payload, home).vehicle_state()``
+    (tests check it), decoded in one pass because it runs every step for every vehicle.
+    """
+    v = _STATE.unpack(payload)
+    x, y, z = geodetic_to_ned(v[8] * 1e-7, v[9] * 1e-7, v[10] * 1e-3, home)
+    w, qx, qy, qz = v[1], v[2], v[3], v[4]
+    phi = math.atan2(2.0 * (w * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    sp = 2.0 * (w * qy - qz * qx)
+    theta = math.asin(1.0 if sp > 1.0 else -1.0 if sp < -1.0 else sp)
+    psi = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return VehicleState(
+        v[0] * 1e-6,
+        np.array((x, y, z)),
+        np.array((v[11] * 0.01, v[12] * 0.01, v[13] * 0.01)),
+        np.array((phi, theta, psi)),
+        np.array((v[5], v[6], v[7])),
+    )
 
 
 class LinkClosed(ConnectionError):
@@ -121,9 +148,9 @@ class HilClient:
         #: time_usec of the latest complete frame set (-1: none yet)
         self.time_usec = -1
         self.state: VehicleState | None = None
-        self.sample: hil.StateSample | None = None
-        self.sensor: hil.SensorSample | None = None
-        self.gps: hil.GpsSample | None = None
+        self._sensor_payload = b""
+        self._state_payload = b""
+        self._gps_payload = b""
         self._sensor_usec = -1
         self._state_usec = -1
         self._answered_usec = -1
@@ -191,7 +218,7 @@ class HilClient:
             When the gateway closed the connection.
         """
         if self.sock is None:
-            raise LinkClosed(f"{self.name}: not connected")
+            raise LinkClosed(f"{self.name}: gateway {self.host}:{self.port} closed the HIL link")
         got = False
         while True:
             try:
@@ -202,7 +229,11 @@ class HilClient:
                 self.close()
                 raise LinkClosed(f"{self.name}: HIL link to {self.host}:{self.port} lost ({exc.strerror or exc})") from exc
             if not data:
+                # The gateway closes every link once its run is over, possibly right behind
+                # the last frame set: deliver that set first, report the close on the next call.
                 self.close()
+                if got:
+                    return True
                 raise LinkClosed(f"{self.name}: gateway {self.host}:{self.port} closed the HIL link")
             if self.feed(data):
                 got = True
@@ -216,15 +247,14 @@ class HilClient:
         for frame in self.parser.feed(data):
             mid = frame.msgid
             if mid == hil.MSG_HIL_SENSOR:
-                s = hil.decode_hil_sensor(frame.payload)
-                self.sensor = s
-                self._sensor_usec = s.time_usec
+                # only the stamp is needed every step; the rest is decoded on demand (.sensor)
+                self._sensor_payload = frame.payload
+                self._sensor_usec = _U64.unpack_from(frame.payload)[0]
             elif mid == hil.MSG_HIL_STATE_QUATERNION:
-                st = hil.decode_hil_state_quaternion(frame.payload, self.home)
-                self.sample = st
-                self._state_usec = st.time_usec
+                self._state_payload = frame.payload
+                self._state_usec = _U64.unpack_from(frame.payload)[0]
             elif mid == hil.MSG_HIL_GPS:
-                self.gps = hil.decode_hil_gps(frame.payload)
+                self._gps_payload = frame.payload
                 continue
             else:
                 continue
@@ -237,10 +267,25 @@ class HilClient:
                     got = True
                 elif t_us > self.time_usec:
                     self.time_usec = t_us
-                    self.state = self.sample.vehicle_state()
+                    self.state = state_from_payload(self._state_payload, self.home)
                     self.counters["frame_sets"] += 1
                     got = True
         return got
+
+    @property
+    def sample(self) -> hil.StateSample | None:
+        """The latest ``HIL_STATE_QUATERNION`` in SI (ground truth)."""
+        return hil.decode_hil_state_quaternion(self._state_payload, self.home) if self._state_payload else None
+
+    @property
+    def sensor(self) -> hil.SensorSample | None:
+        """The latest ``HIL_SENSOR`` in SI."""
+        return hil.decode_hil_sensor(self._sensor_payload) if self._sensor_payload else None
+
+    @property
+    def gps(self) -> hil.GpsSample | None:
+        """The latest ``HIL_GPS`` in SI."""
+        return hil.decode_hil_gps(self._gps_payload) if self._gps_payload else None
 
     @property
     def fresh(self) -> bool:
@@ -305,6 +350,8 @@ class HilClient:
     def _send(self, data: bytes) -> None:
         sock = self.sock
         if sock is None:
+            if self.closed:
+                return  # the gateway closed the link after its last frame set; nobody listens
             raise LinkClosed(f"{self.name}: not connected")
         view = memoryview(data)
         deadline = None

@@ -16,6 +16,17 @@ Like PX4, the link also answers whoever writes to it: the address a datagram cam
 becomes a partner of that link and gets the streams too (until silent for 15 s), so a ground
 station on another port works (e.g. MAVProxy ``--master=udpout:127.0.0.1:18570``).
 
+Use (one link per vehicle, all in the controller process's thread; the link is not
+thread-safe)::
+
+    link = GroundLink(sysid=i + 1, commands=vehicle_i, offset=run_offset)
+    link.register_param(Parameter("FORM_SPACING", get_spacing, set_spacing, ParamKind.FLOAT, 1.0, 50.0, "m"))
+    while flying:                       # every control step
+        link.poll()                     # answers requests, calls vehicle_i's VehicleCommands
+        if link.due():                  # a stream is due: only then build the snapshot
+            link.publish(VehicleSnapshot(sysid=i + 1, t_sim=t, position=..., ...))
+    link.close()
+
 Timing of everything a ground station sees (stream rates, heartbeat, failsafes, retries) is
 on the wall clock ``clock`` (seconds), also when the simulation runs faster than real time;
 message timestamps are simulation time (the vehicle's boot clock, as PX4 in lockstep).
@@ -37,7 +48,7 @@ from quadcosim import ports
 
 from .gcs import commands as cmd
 from .gcs import mission as mission_mod
-from .gcs import offboard, params, signing, telemetry_streams
+from .gcs import offboard, params, px4_modes, signing, telemetry_streams
 from .gcs.battery import Battery
 from .gcs.params import Parameter, ParamKind
 from .gcs.px4_modes import AutoSubMode, MainMode
@@ -386,6 +397,12 @@ class GroundLink:
                 self._send(ch, mavlink.MAVLink_mission_current_message(msg.seq, self.mission.count), addr)
             else:
                 self._refusal(f"mission set current {msg.seq}: {outcome.reason}")
+        elif kind == "SET_MODE":  # deprecated message form of DO_SET_MODE; it has no ACK
+            main, sub = px4_modes.decode_custom_mode(msg.custom_mode)
+            request = cmd.CommandRequest(mavlink.MAV_CMD_DO_SET_MODE, (msg.base_mode, main, sub, 0.0, 0.0, 0.0, 0.0))
+            outcome = cmd.dispatch(request, self.commands, _Services(self, ch))
+            if not outcome.accepted:
+                self._refusal(outcome.reason)
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._on_setpoint(msg, now)
         elif kind == "MANUAL_CONTROL":
@@ -493,6 +510,15 @@ class GroundLink:
         battery = snap.battery if snap.battery is not None else self.battery.state
         return telemetry_streams.Frame(snap, battery, self.mission.count, self._failsafe)
 
+    def due(self) -> bool:
+        """Whether a stream is due now (wall clock): a caller may build the snapshot only then.
+
+        The energy model integrates over the time between snapshots, so publishing at the
+        stream rates instead of every control step loses nothing a ground station sees.
+        """
+        now = self.clock()
+        return any(ch.schedule.next_due <= now for ch in self.channels)
+
     def publish(self, snapshot: VehicleSnapshot) -> int:
         """Take the vehicle's new state and send every stream that is due (wall clock).
 
@@ -543,6 +569,9 @@ class _Services:
 
     def offboard_stream_ok(self) -> bool:
         return self.link.offboard_failsafe.stream_ok(self.link.clock())
+
+    def notify(self, text: str) -> None:
+        self.link.statustext(text, mavlink.MAV_SEVERITY_INFO)
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> Outcome:
         try:

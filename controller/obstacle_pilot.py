@@ -128,6 +128,8 @@ class TrafficReceiver:
             self.sock.close()
             raise ConnectionError(f"cannot listen for obstacle broadcasts on UDP 127.0.0.1:{port}: {exc.strerror}; "
                                   "choose another port offset") from exc  # fmt: skip
+        # obstacles may run ahead of the team; their reports wait here until read
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.setblocking(False)
         self.parser = hil.FrameParser(accept_msgids=(MSG_GLOBAL_POSITION_INT,))
         #: name -> {time_boot_ms: position NED}
@@ -161,6 +163,7 @@ class TrafficReceiver:
         """
         out: dict[str, tuple[float, np.ndarray]] = {}
         deadline = None
+        self.drain()  # every step: datagrams must not pile up beyond the socket's buffer
         for name, period in self.period.items():
             want = broadcast_stamp_ms(t_usec, period, self.dt_usec)
             got = self.reports[name]

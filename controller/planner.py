@@ -429,8 +429,10 @@ class TeamPlanner:
         ----------
         t : float
             Simulation time [s]; calls must not go back in time.
-        team_states : sequence of VehicleState
-            One per team vehicle, in scenario order (the leader's position drives detection).
+        team_states : sequence of VehicleState (or None where none has arrived yet)
+            One per team vehicle, in scenario order. Only the leader's position is used: it
+            drives the detection of stationary obstacles (its reference stands in while it is
+            missing or not finite).
         obstacle_tracks : mapping name -> (t_report [s], position NED (3,) [m]), optional
             The latest decoded position report of each moving obstacle (e.g. from its
             GLOBAL_POSITION_INT). A report older than or equal to the last one seen is ignored.
@@ -450,8 +452,8 @@ class TeamPlanner:
         self._t_prev = t
 
         leader_state = team_states[self.leader]
-        leader_pos = np.asarray(leader_state.position, dtype=float)
-        if not np.all(np.isfinite(leader_pos)):
+        leader_pos = np.asarray(leader_state.position if leader_state is not None else (math.nan,) * 3, dtype=float)
+        if leader_pos.shape != (3,) or not np.all(np.isfinite(leader_pos)):
             leader_pos = self.path(t).position  # sense with the reference when the state is bad
         self._ingest(obstacle_tracks)
         self._check_stationary(t, leader_pos)

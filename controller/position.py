@@ -7,7 +7,7 @@ same integral extension for x and y) and yields a desired acceleration s̈*. The
   [thrust_min, thrust_max]; cφ·cθ is floored at cos(tilt_max) so a large tilt cannot blow U1 up.
 * Horizontal virtual controls (eq. 25, NED): from m·ẍ = u_x·U1 and m·ÿ = u_y·U1 with
   ``u_x = −(cψ·sθ·cφ + sψ·sφ)`` and ``u_y = −(sψ·sθ·cφ − cψ·sφ)`` (eq. 7 corrected for NED),
-  u_x = m·ẍ*/U1, u_y = m·ÿ*/U1. (−u_x, −u_y) are the horizontal components of the thrust axis
+  u_x = m·ẍ*/U1, u_y = m·ÿ*/U1. (u_x, u_y) are the horizontal components of the thrust axis
   −R·e_z, so the tilt of the thrust axis is asin(|u|): the tilt limit scales (u_x, u_y) to
   |u| ≤ sin(tilt_max), keeping its direction.
 * Desired roll and pitch for the desired yaw ψ_d, exact (:func:`tilt_from_virtual`): rotating

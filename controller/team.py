@@ -299,13 +299,14 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     team = scenario.team
     status = Status(cfg.status_file)
     timing = TeamTiming()
-    status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
 
     cascades = [build_cascade(v.vehicle, inner) for v in team]
     omega_max = [c.params.omega_max for c in cascades]
     planner = TeamPlanner(scenario)
     logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, dt) for i, v in enumerate(team)]
     traffic = TrafficReceiver(scenario, cfg.traffic_port, cfg.port_offset, home) if scenario.moving_obstacles else None
+    # "connecting" also says the traffic port listens: obstacle pilots may start broadcasting
+    status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
     clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})") for i, v in enumerate(team)]
     fleet = None
     t_wall0 = time.monotonic()

@@ -297,7 +297,8 @@ void quad_prepare(const QuadParams *p, QuadConst *c)
     const double a = p->l / sqrt(2.0), h = -p->hub_height, R = p->rotor_radius;
     const double area = QUAD_PI * R * R;
     const double ct = p->rho > 0.0 ? p->b / (p->rho * area * R * R) : 0.0;
-    const double sa_rho_a = p->rotor_solidity * p->blade_lift_slope * p->rho * area;
+    const double s_rho_a = p->rotor_solidity * p->rho * area;
+    const double sa_rho_a = s_rho_a * p->blade_lift_slope;
     int j;
     /* plus: 1 front CW, 2 right CCW, 3 rear CW, 4 left CCW (DESIGN.md);
      * PX4 quad-X: 1 front-right CCW, 2 rear-left CCW, 3 front-left CW, 4 rear-right CW */
@@ -312,8 +313,8 @@ void quad_prepare(const QuadParams *p, QuadConst *c)
         c->spin[j] = row[2];
     }
     c->inflow = sqrt(0.5 * ct);
-    c->k_hub = sa_rho_a * R *
-               (p->blade_lift_slope > 0.0 ? p->blade_cd / (4.0 * p->blade_lift_slope) : 0.0);
+    /* sigma a (mu Cd / (4 a)) = sigma mu Cd / 4: the profile-drag part needs no lift slope */
+    c->k_hub = s_rho_a * R * 0.25 * p->blade_cd;
     c->k_hub += sa_rho_a * R * 0.25 * c->inflow * (p->blade_pitch - 0.5 * p->blade_twist);
     c->k_roll = sa_rho_a * R * R *
                 (p->blade_pitch / 6.0 - p->blade_twist / 8.0 - c->inflow / 8.0);

@@ -391,6 +391,8 @@ def run_scenario(
         procs.append(controller_p)
         pilots = []
         if sc.moving_obstacles:
+            # the team must listen for broadcasts before the first one goes out
+            _wait_status(controller_p, work / "status.json", ("connecting", "flying"))
             pilots.append(_start("obstacle_pilot", ["-m", "quadcosim.controller.obstacle_pilot", "--config", f"{WORK_DIR}/run.toml"], folder))
             procs.extend(pilots)
         t_fly = time.monotonic()
@@ -445,6 +447,17 @@ def _wait_ready(gateways: Sequence[_Proc], ready_files: Sequence[Path]) -> None:
             return
         if time.monotonic() > deadline:
             raise _Failure(f"gateways not ready after {READY_TIMEOUT:g} s")
+        time.sleep(0.02)
+
+
+def _wait_status(p: _Proc, status_file: Path, phases: Sequence[str]) -> None:
+    deadline = time.monotonic() + READY_TIMEOUT
+    while _read_json(status_file).get("phase") not in phases:
+        rc = p.popen.poll()
+        if rc is not None:
+            raise _Failure(f"{p.name} process {_describe_exit(rc)} before it was ready:\n{p.tail()}")
+        if time.monotonic() > deadline:
+            raise _Failure(f"{p.name} not ready after {READY_TIMEOUT:g} s")
         time.sleep(0.02)
 
 

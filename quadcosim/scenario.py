@@ -19,7 +19,7 @@ import math
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -677,34 +677,49 @@ def default_triangle_offsets(n_followers: int, spacing: float) -> tuple[Vec3, ..
     return tuple(out)
 
 
-def _parse(raw: Mapping[str, Any], errors: list[str]) -> Scenario | None:
-    r = _Reader(raw, "", errors)
-    known_defs = known_vehicle_definitions()
+def _register(r: _Reader, name: str, where: str, names: dict[str, str]) -> None:
+    """Record a vehicle or obstacle name, reporting a duplicate."""
+    if name in names:
+        r.error(r.key("name"), f"duplicate name {name!r} (also {names[name]})", "a name used once")
+    elif name:
+        names[name] = where
 
-    name = r.string("name")
-    _check_name(r, name)
-    description = r.string("description", "")
-    duration = r.number("duration", lo=0.0, lo_open=True, hi=86400.0, unit="s")
-    dt = r.number("dt", 0.004, lo=1e-4, hi=0.1, unit="s")
-    mode = r.string("mode", "lockstep", MODES)
-    speed = r.number("speed", 1.0, lo=0.0, lo_open=True, hi=1000.0, unit="(real-time factor)")
-    controller = r.string("controller", "anfis", CONTROLLERS)
-    seed = r.integer("seed", 0, lo=0)
-    epoch = _epoch(r)
-    start = r.string("start", "hover", STARTS)
+
+def _top_level(r: _Reader) -> dict[str, Any]:
+    top: dict[str, Any] = {
+        "name": r.string("name"),
+        "description": r.string("description", ""),
+        "duration": r.number("duration", lo=0.0, lo_open=True, hi=86400.0, unit="s"),
+        "dt": r.number("dt", 0.004, lo=1e-4, hi=0.1, unit="s"),
+        "mode": r.string("mode", "lockstep", MODES),
+        "speed": r.number("speed", 1.0, lo=0.0, lo_open=True, hi=1000.0, unit="(real-time factor)"),
+        "controller": r.string("controller", "anfis", CONTROLLERS),
+        "seed": r.integer("seed", 0, lo=0),
+        "epoch": _epoch(r),
+        "start": r.string("start", "hover", STARTS),
+    }
+    _check_name(r, top["name"])
+    duration, dt = top["duration"], top["dt"]
     if math.isfinite(duration) and math.isfinite(dt) and duration > 0 and dt > 0 and dt > duration:
         r.error("dt", f"{dt!r} s is longer than duration {duration!r} s", "dt <= duration")
+    return top
 
-    h = _Reader(r.table_of("home"), "home", errors)
+
+def _home(r: _Reader) -> Home:
+    h = _Reader(r.table_of("home"), "home", r.errors)
     home = Home(
         lat=h.number("lat", Home.lat, lo=-90.0, hi=90.0, unit="deg"),
         lon=h.number("lon", Home.lon, lo=-180.0, hi=180.0, unit="deg"),
         alt=h.number("alt", Home.alt, lo=-500.0, hi=9000.0, unit="m AMSL"),
     )
     h.finish()
+    return home
 
-    # formation before team: the team's default z needs the altitude
-    f = _Reader(r.table_of("formation"), "formation", errors)
+
+def _formation(r: _Reader) -> tuple[Formation, object]:
+    """The formation with the offsets given in the file (not yet checked against the team),
+    and the raw ``offsets`` value (None when absent)."""
+    f = _Reader(r.table_of("formation"), "formation", r.errors)
     shape = f.string("shape", "triangle", SHAPES)
     spacing = f.number("spacing", 5.0, lo=0.0, lo_open=True, unit="m")
     frame = f.string("frame", "world", FRAMES)
@@ -729,107 +744,118 @@ def _parse(raw: Mapping[str, Any], errors: list[str]) -> Scenario | None:
     elif shape == "custom":
         f.required_missing("offsets", "one [x, y] or [x, y, z] per follower (m) for shape 'custom'")
     f.finish()
+    formation = Formation(shape, tuple(offsets), spacing, frame, altitude, line_spacing, transition_time, join_time)
+    return formation, raw_offsets
 
+
+def _fit_offsets(r: _Reader, formation: Formation, raw_offsets: object, team: list[TeamVehicle]) -> Formation:
+    """Fill the default triangle or check one offset per follower."""
+    n = sum(1 for v in team if v.role == "follower")
+    if formation.shape == "line":
+        return replace(formation, offsets=())
+    if raw_offsets is None and formation.shape == "triangle" and math.isfinite(formation.spacing):
+        return replace(formation, offsets=default_triangle_offsets(n, formation.spacing))
+    if isinstance(raw_offsets, list) and len(raw_offsets) != n:
+        r.error("formation.offsets", f"{len(raw_offsets)} offsets for {n} follower(s)",
+                "exactly one offset per follower, in team order")
+    return formation
+
+
+def _team(r: _Reader, start: str, altitude: float, known: tuple[str, ...], names: dict[str, str]) -> list[TeamVehicle]:
     team: list[TeamVehicle] = []
-    names: dict[str, str] = {}
     for where, item in r.list_of_tables("team"):
-        t = _Reader(item, where, errors)
-        vname = t.string("name")
-        _check_name(t, vname)
+        t = _Reader(item, where, r.errors)
+        name = t.string("name")
+        _check_name(t, name)
         role = t.string("role", choices=ROLES)
-        default_z = 0.0 if start == "ground" else -altitude
         pos = t.vector("position", (2, 3))
         if pos is not None and len(pos) == 2:
-            pos = (pos[0], pos[1], default_z)
+            pos = (pos[0], pos[1], 0.0 if start == "ground" else -altitude)
         if pos is not None and start == "ground" and pos[2] != 0.0:
             t.error(t.key("position"), f"z = {pos[2]!r} m but start is 'ground'", "z = 0 (or [x, y]) when start = 'ground'")
         if pos is not None and pos[2] > 0.0:
             t.error(t.key("position"), f"z = {pos[2]!r} m is below the ground (NED, z down)", "z <= 0")
         yaw = t.number("yaw", 0.0, lo=-math.pi, hi=math.pi, unit="rad")
-        vdef = _vehicle_ref(t, known_defs)
+        vdef = _vehicle_ref(t, known)
         plant = _plant(t, "plant")
         t.finish()
-        if vname in names:
-            t.error(t.key("name"), f"duplicate name {vname!r} (also {names[vname]})", "a name used once")
-        elif vname:
-            names[vname] = where
-        team.append(TeamVehicle(vname, role, pos or (0.0, 0.0, 0.0), yaw, vdef, plant))  # type: ignore[arg-type]
+        _register(t, name, where, names)
+        team.append(TeamVehicle(name, role, pos or (0.0, 0.0, 0.0), yaw, vdef, plant))  # type: ignore[arg-type]
     if not team:
         r.error("team", "no vehicles", "at least one [[team]] table with role = 'leader'")
     leaders = [v.name for v in team if v.role == "leader"]
     if team and len(leaders) != 1:
         r.error("team", f"{len(leaders)} leaders ({', '.join(leaders) or 'none'})", "exactly one vehicle with role = 'leader'")
-    followers = [v for v in team if v.role == "follower"]
-    if shape in ("triangle", "custom"):
-        if raw_offsets is None and shape == "triangle" and math.isfinite(spacing):
-            offsets = list(default_triangle_offsets(len(followers), spacing))
-        elif isinstance(raw_offsets, list) and len(raw_offsets) != len(followers):
-            r.error("formation.offsets", f"{len(raw_offsets)} offsets for {len(followers)} follower(s)",
-                    "exactly one offset per follower, in team order")
+    return team
 
-    p = _Reader(r.table_of("path"), "path", errors)
+
+def _path(r: _Reader) -> LeaderPath:
+    p = _Reader(r.table_of("path"), "path", r.errors)
     kind = p.string("kind", "waypoints", PATH_KINDS)
-    speed_path = p.number("speed", 1.5, lo=0.0, lo_open=True, unit="m/s")
+    speed = p.number("speed", 1.5, lo=0.0, lo_open=True, unit="m/s")
     vlimit = p.number("velocity_limit", 2.0, lo=0.0, lo_open=True, hi=20.0, unit="m/s")
     accel = p.number("acceleration", 0.3, lo=0.0, lo_open=True, hi=10.0, unit="m/s^2")
     corner = p.number("corner_radius", 5.0, lo=0.0, lo_open=True, unit="m")
     start_time = p.number("start_time", 0.0, lo=0.0, unit="s")
+    waypoints: tuple[Vec2, ...] = ()
+    heading, length = 0.0, 0.0
     if kind == "straight":
         heading = p.number("heading", 0.0, lo=-360.0, hi=360.0, unit="deg")
         length = p.number("length", lo=0.0, lo_open=True, unit="m")
         if p.has("waypoints"):
             p.error("path.waypoints", "is not used by kind 'straight'", "leave it out, or use kind 'waypoints'")
         p.raw("waypoints")
-        waypoints: tuple[Vec2, ...] = ()
     else:
         waypoints = _waypoints(p, "waypoints", 1, required=True)
         for k in ("heading", "length"):
             if p.has(k):
                 p.error(f"path.{k}", "is only used by kind 'straight'", "leave it out, or use kind 'straight'")
             p.raw(k)
-        heading, length = 0.0, 0.0
-    if math.isfinite(speed_path) and math.isfinite(vlimit) and speed_path > vlimit:
-        p.error("path.speed", f"{speed_path!r} m/s exceeds velocity_limit {vlimit!r} m/s",
+    if math.isfinite(speed) and math.isfinite(vlimit) and speed > vlimit:
+        p.error("path.speed", f"{speed!r} m/s exceeds velocity_limit {vlimit!r} m/s",
                 f"a speed <= path.velocity_limit ({vlimit:g} m/s)")
     p.finish()
+    return LeaderPath(kind, waypoints, heading, length, speed, vlimit, accel, corner, start_time)
 
-    obstacles: list[StationaryObstacle] = []
+
+def _obstacles(r: _Reader, names: dict[str, str]) -> list[StationaryObstacle]:
+    out: list[StationaryObstacle] = []
     for where, item in r.list_of_tables("obstacles"):
-        o = _Reader(item, where, errors)
-        oname = o.string("name")
-        _check_name(o, oname)
+        o = _Reader(item, where, r.errors)
+        name = o.string("name")
+        _check_name(o, name)
         box = [o.number(k, unit="m") for k in ("x_min", "x_max", "y_min", "y_max")]
         height = o.number("height", None, lo=0.0, lo_open=True, unit="m above home")
-        for a, b_, axis in ((box[0], box[1], "x"), (box[2], box[3], "y")):
-            if math.isfinite(a) and math.isfinite(b_) and not a < b_:
-                o.error(o.key(f"{axis}_max"), f"{b_!r} is not greater than {axis}_min {a!r}", f"{axis}_max > {axis}_min")
+        for lo, hi, axis in ((box[0], box[1], "x"), (box[2], box[3], "y")):
+            if math.isfinite(lo) and math.isfinite(hi) and not lo < hi:
+                o.error(o.key(f"{axis}_max"), f"{hi!r} is not greater than {axis}_min {lo!r}", f"{axis}_max > {axis}_min")
         o.finish()
-        if oname in names:
-            o.error(o.key("name"), f"duplicate name {oname!r} (also {names[oname]})", "a name used once")
-        elif oname:
-            names[oname] = where
-        obstacles.append(StationaryObstacle(oname, *box, height=height))
+        _register(o, name, where, names)
+        out.append(StationaryObstacle(name, *box, height=height))
+    return out
 
-    moving: list[MovingObstacle] = []
+
+def _moving(r: _Reader, altitude: float, known: tuple[str, ...], names: dict[str, str]) -> list[MovingObstacle]:
+    out: list[MovingObstacle] = []
     for where, item in r.list_of_tables("moving_obstacles"):
-        m = _Reader(item, where, errors)
-        mname = m.string("name")
-        _check_name(m, mname)
+        m = _Reader(item, where, r.errors)
+        name = m.string("name")
+        _check_name(m, name)
         wps = _waypoints(m, "waypoints", 2, required=True)
-        mspeed = m.number("speed", lo=0.0, lo_open=True, hi=20.0, unit="m/s")
-        malt = m.number("altitude", altitude, lo=0.0, lo_open=True, hi=1000.0, unit="m above home")
-        vdef = _vehicle_ref(m, known_defs)
-        mstart = m.number("start_time", 0.0, lo=0.0, unit="s")
+        speed = m.number("speed", lo=0.0, lo_open=True, hi=20.0, unit="m/s")
+        alt = m.number("altitude", altitude, lo=0.0, lo_open=True, hi=1000.0, unit="m above home")
+        vdef = _vehicle_ref(m, known)
+        start_time = m.number("start_time", 0.0, lo=0.0, unit="s")
         rate = m.number("broadcast_rate", 10.0, lo=10.0, hi=1000.0, unit="Hz")
         plant = _plant(m, "plant")
         m.finish()
-        if mname in names:
-            m.error(m.key("name"), f"duplicate name {mname!r} (also {names[mname]})", "a name used once")
-        elif mname:
-            names[mname] = where
-        moving.append(MovingObstacle(mname, wps, mspeed, malt, vdef, mstart, rate, plant))
+        _register(m, name, where, names)
+        out.append(MovingObstacle(name, wps, speed, alt, vdef, start_time, rate, plant))
+    return out
 
-    a = _Reader(r.table_of("avoidance"), "avoidance", errors)
+
+def _avoidance(r: _Reader, velocity_limit: float) -> Avoidance:
+    a = _Reader(r.table_of("avoidance"), "avoidance", r.errors)
     avoidance = Avoidance(
         safety_radius=a.number("safety_radius", 20.0, lo=0.0, lo_open=True, unit="m"),
         protected_distance=a.number("protected_distance", 10.0, lo=0.0, lo_open=True, unit="m"),
@@ -843,57 +869,74 @@ def _parse(raw: Mapping[str, Any], errors: list[str]) -> Scenario | None:
         offset_rate=a.number("offset_rate", 1.0, lo=0.0, lo_open=True, unit="m/s"),
     )
     a.finish()
-    if math.isfinite(avoidance.offset_rate) and math.isfinite(vlimit) and avoidance.offset_rate > vlimit:
-        a.error("avoidance.offset_rate", f"{avoidance.offset_rate!r} m/s exceeds path.velocity_limit {vlimit!r}",
-                f"a rate <= {vlimit:g} m/s")
+    rate = avoidance.offset_rate
+    if math.isfinite(rate) and math.isfinite(velocity_limit) and rate > velocity_limit:
+        a.error("avoidance.offset_rate", f"{rate!r} m/s exceeds path.velocity_limit {velocity_limit!r}",
+                f"a rate <= {velocity_limit:g} m/s")
+    return avoidance
 
-    disturbances: list[Disturbance] = []
+
+def _disturbances(r: _Reader, vehicles: list[str], duration: float) -> list[Disturbance]:
+    out: list[Disturbance] = []
     for where, item in r.list_of_tables("disturbances"):
-        d = _Reader(item, where, errors)
+        d = _Reader(item, where, r.errors)
         target = d.string("vehicle", allowed="the name of a team vehicle or moving obstacle")
-        all_vehicles = [v.name for v in team] + [m_.name for m_ in moving]
-        if target and target not in all_vehicles:
-            d.error(d.key("vehicle"), f"unknown vehicle {target!r}", ", ".join(all_vehicles) or "(no vehicles)")
-        dkind = d.string("kind", "impulse", DISTURBANCE_KINDS)
-        dtime = d.number("time", lo=0.0, unit="s")
-        if math.isfinite(dtime) and math.isfinite(duration) and dtime >= duration:
-            d.error(d.key("time"), f"{dtime!r} s is not before the end of the run ({duration!r} s)",
+        if target and target not in vehicles:
+            d.error(d.key("vehicle"), f"unknown vehicle {target!r}", ", ".join(vehicles) or "(no vehicles)")
+        kind = d.string("kind", "impulse", DISTURBANCE_KINDS)
+        time = d.number("time", lo=0.0, unit="s")
+        if math.isfinite(time) and math.isfinite(duration) and time >= duration:
+            d.error(d.key("time"), f"{time!r} s is not before the end of the run ({duration!r} s)",
                     f"a time in [0, {duration:g}) s")
-        ddur = d.number("duration", 0.1 if dkind != "step" else math.inf, lo=0.0, lo_open=True, unit="s")
-        force = d.vector("force", (3,), (0.0, 0.0, 0.0))
-        torque = d.vector("torque", (3,), (0.0, 0.0, 0.0))
+        length = d.number("duration", 0.1 if kind != "step" else math.inf, lo=0.0, lo_open=True, unit="s")
+        force = d.vector("force", (3,), (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0)
+        torque = d.vector("torque", (3,), (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0)
         d.finish()
-        disturbances.append(Disturbance(target, dkind, dtime, ddur, force or (0.0, 0.0, 0.0), torque or (0.0, 0.0, 0.0)))  # type: ignore[arg-type]
+        out.append(Disturbance(target, kind, time, length, force, torque))  # type: ignore[arg-type]
+    return out
 
-    w = _Reader(r.table_of("wind"), "wind", errors)
+
+def _wind_sensors_results(r: _Reader, seed: int) -> tuple[Wind, Sensors, Results]:
+    w = _Reader(r.table_of("wind"), "wind", r.errors)
     wind = Wind(
         velocity=w.vector("velocity", (3,), (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0),  # type: ignore[arg-type]
         gust_std=w.number("gust_std", 0.0, lo=0.0, hi=50.0, unit="m/s"),
         gust_tau=w.number("gust_tau", 2.0, lo=0.0, lo_open=True, unit="s"),
     )
     w.finish()
-
-    s = _Reader(r.table_of("sensors"), "sensors", errors)
+    s = _Reader(r.table_of("sensors"), "sensors", r.errors)
     sensors = Sensors(noise=s.boolean("noise", False), seed=s.integer("seed", seed, lo=0))
     s.finish()
-
-    res = _Reader(r.table_of("results"), "results", errors)
+    res = _Reader(r.table_of("results"), "results", r.errors)
     results = Results(decimation=res.integer("decimation", 1, lo=1))
     res.finish()
-    r.finish()
+    return wind, sensors, results
 
-    formation = Formation(shape, tuple(offsets) if shape != "line" else (), spacing, frame, altitude,
-                          line_spacing, transition_time, join_time)
-    path = LeaderPath(kind, waypoints, heading, length, speed_path, vlimit, accel, corner, start_time)
+
+def _parse(raw: Mapping[str, Any], errors: list[str]) -> Scenario | None:
+    r = _Reader(raw, "", errors)
+    known = known_vehicle_definitions()
+    names: dict[str, str] = {}
+    top = _top_level(r)
+    home = _home(r)
+    formation, raw_offsets = _formation(r)  # before the team: default heights need the altitude
+    team = _team(r, top["start"], formation.altitude, known, names)
+    formation = _fit_offsets(r, formation, raw_offsets, team)
+    path = _path(r)
+    obstacles = _obstacles(r, names)
+    moving = _moving(r, formation.altitude, known, names)
+    avoidance = _avoidance(r, path.velocity_limit)
+    disturbances = _disturbances(r, [v.name for v in team] + [m.name for m in moving], top["duration"])
+    wind, sensors, results = _wind_sensors_results(r, top["seed"])
+    r.finish()
     if not errors:
         _check_geometry(team, formation, avoidance, errors)
     if errors:
         return None
     return Scenario(
-        name=name, duration=duration, team=tuple(team), description=description, dt=dt, mode=mode,
-        speed=speed, controller=controller, seed=seed, epoch=epoch, start=start, home=home,
-        formation=formation, path=path, obstacles=tuple(obstacles), moving_obstacles=tuple(moving),
-        avoidance=avoidance, disturbances=tuple(disturbances), wind=wind, sensors=sensors, results=results,
+        team=tuple(team), home=home, formation=formation, path=path, obstacles=tuple(obstacles),
+        moving_obstacles=tuple(moving), avoidance=avoidance, disturbances=tuple(disturbances), wind=wind,
+        sensors=sensors, results=results, **top,
     )
 
 

@@ -281,3 +281,19 @@ def test_readme_documents_every_field() -> None:
                if f"`{f.name}`" not in readme and f".{f.name}`" not in readme and f"[{f.name}]" not in readme
                and f"[[{f.name}]]" not in readme and f"{f.name}." not in readme and f".{f.name}]" not in readme]
     assert not missing
+
+
+def test_optional_and_nested_values_round_trip() -> None:
+    data = modified(
+        team__1__plant={"m": 0.6},
+        obstacles=[{"name": "tower", "x_min": 10.0, "x_max": 12.0, "y_min": -1.0, "y_max": 1.0, "height": 30.0},
+                   {"name": "wall", "x_min": 20.0, "x_max": 22.0, "y_min": -1.0, "y_max": 1.0}],
+        moving_obstacles=[{"name": "u", "waypoints": [[50, 0], [0, 0]], "speed": 1.0, "plant": {"b": 3.0e-5}}],
+        epoch="2025-06-01T12:00:00+02:00",
+        wind={"velocity": [1.0, 0.0, 0.0], "gust_std": 0.5},
+    )
+    sc = parse_scenario(data)
+    assert sc.obstacles[1].height is None
+    assert sc.epoch == dt.datetime(2025, 6, 1, 10, 0, tzinfo=dt.timezone.utc)
+    assert sc.vehicles[-1].name == "u" and len(sc.vehicles) == 4  # system id 4
+    assert loads_scenario(dump_scenario(sc)) == sc

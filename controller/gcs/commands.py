@@ -8,10 +8,12 @@ command                                parameters
 =====================================  ================================================
 COMPONENT_ARM_DISARM (400)             p1 1 arm / 0 disarm; p2 21196 force
 NAV_TAKEOFF (22)                       p7 altitude AMSL [m] (COMMAND_INT: z in its frame);
-                                       NaN → ``MIS_TAKEOFF_ALT`` above home
+                                       NaN or below home + ``MIS_TAKEOFF_ALT`` → that
+                                       parameter above home (as PX4)
 NAV_LAND (21), NAV_RETURN_TO_LAUNCH    —
 DO_SET_MODE (176)                      p1 base mode with CUSTOM_MODE_ENABLED, p2 PX4 main
-                                       mode, p3 PX4 sub mode (see px4_modes)
+                                       mode, p3 PX4 sub mode (see px4_modes); AUTO.LAND,
+                                       AUTO.RTL, AUTO.TAKEOFF go to land / RTL / takeoff
 MISSION_START (300)                    p1 first item (optional)
 DO_SET_MISSION_CURRENT (224)           p1 item index
 SET_MESSAGE_INTERVAL (511)             p1 message id, p2 interval [µs] (−1 off, 0 default)
@@ -87,6 +89,10 @@ class LinkServices(Protocol):
         """A set-point stream is present (needed to enter OFFBOARD)."""
         ...
 
+    def notify(self, text: str) -> None:
+        """Tell the user something about an accepted command (STATUSTEXT, INFO)."""
+        ...
+
     def set_message_interval(self, msg_id: int, interval_us: float) -> Outcome:
         ...
 
@@ -121,9 +127,12 @@ def _takeoff(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Out
         return v.takeoff(link.takeoff_altitude())
     relative_frames = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
     above_home = alt if req.frame in relative_frames else alt - link.home_altitude()
-    if above_home < 0.5:
-        return Outcome.denied(f"takeoff altitude {above_home:.1f} m above home: need >= 0.5 m "
-                              "(param7 is AMSL; NaN uses MIS_TAKEOFF_ALT)")
+    minimum = link.takeoff_altitude()
+    if above_home < minimum:
+        # As PX4: a target below home + MIS_TAKEOFF_ALT (e.g. a relative altitude sent where
+        # PX4 wants AMSL) climbs to MIS_TAKEOFF_ALT instead, and says so.
+        link.notify(f"takeoff to {above_home:.1f} m above home is below MIS_TAKEOFF_ALT: using {minimum:.1f} m")
+        above_home = minimum
     return v.takeoff(above_home)
 
 
@@ -139,6 +148,13 @@ def _set_mode(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Ou
         return Outcome.denied(f"set mode: unknown PX4 AUTO sub mode {sub_i}")
     if main_i == MainMode.OFFBOARD and not link.offboard_stream_ok():
         return Outcome.temporarily_rejected("offboard: no set-point stream; send set-points first")
+    # QGroundControl takes off, lands and returns by mode: route them to the one command each.
+    if main_i == MainMode.AUTO and sub_i == AutoSubMode.LAND:
+        return v.land()
+    if main_i == MainMode.AUTO and sub_i == AutoSubMode.RTL:
+        return v.return_to_launch()
+    if main_i == MainMode.AUTO and sub_i == AutoSubMode.TAKEOFF:
+        return v.takeoff(link.takeoff_altitude())
     return v.set_mode(main_i, sub_i)
 
 

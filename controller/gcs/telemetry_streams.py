@@ -16,7 +16,6 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from . import px4_modes
@@ -330,6 +329,11 @@ class Schedule:
         self._due[msg_id] = now
         self._next = min(self._next, now)
         return interval
+
+    @property
+    def next_due(self) -> float:
+        """Wall-clock time the next stream is due [s]."""
+        return self._next
 
     def interval(self, msg_id: int) -> float:
         """Interval of a stream [s], −1 when disabled."""

@@ -264,7 +264,12 @@ class VehicleCommands(Protocol):
         ...
 
     def set_mode(self, main: int, sub: int) -> Outcome:
-        """Switch to PX4 mode (main, sub); see :mod:`.px4_modes`."""
+        """Switch to PX4 mode (main, sub); see :mod:`.px4_modes`.
+
+        AUTO.LAND, AUTO.RTL and AUTO.TAKEOFF never arrive here: the link calls
+        :meth:`land`, :meth:`return_to_launch` and :meth:`takeoff` for them. OFFBOARD arrives
+        only while a set-point stream is present.
+        """
         ...
 
     def formation_start(self) -> Outcome:

@@ -245,6 +245,7 @@ def test_bad_calls_raise_clear_errors() -> None:
         planner.update(math.nan, [state] * 3, {})
     bad = VehicleState(1.1, np.full(3, math.nan), np.zeros(3), np.zeros(3), np.zeros(3))
     refs = planner.update(1.1, [bad, state, state], {"u": (1.1, [math.nan, 0.0, 0.0])})
+    refs += planner.update(1.2, [None, state, state], {"u": (1.2, "garbage")})  # type: ignore[list-item]
     assert all(np.all(np.isfinite(r.position)) for r in refs)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import HOVER
+from fmu_support import HOVER
 from reference_model import Reference
 from scipy.integrate import solve_ivp
 

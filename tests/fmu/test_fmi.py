@@ -9,7 +9,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from conftest import HOVER
+from fmu_support import HOVER
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 

@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from conftest import HOVER
+from fmu_support import HOVER
 
 GOLDEN = Path(__file__).parent / "data" / "golden.csv"
 COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import B, G, HOVER, M, NO_AERO
+from fmu_support import B, G, HOVER, M, NO_AERO
 
 L, IXX, IYY, IZZ, D, JR = 0.232, 6.228e-3, 6.228e-3, 1.121e-2, 7.5e-7, 6.01e-5
 POS = ("x", "y", "z")

@@ -7,8 +7,8 @@ import socket
 
 import numpy as np
 import pytest
-from autopilot import HoverLaw, HoverAutopilot
-from conftest import make_config
+from hover_autopilot import HoverLaw, HoverAutopilot
+from gateway_support import make_config
 
 from quadcosim import hil
 from quadcosim.gateway.server import AutopilotTimeout
@@ -155,7 +155,7 @@ def _telemetry(path):
 @pytest.fixture(scope="module")
 def clean_run(fmu_path, tmp_path_factory):
     """Final state and telemetry of a fault-free 0.4 s hover."""
-    from conftest import GatewayThread
+    from gateway_support import GatewayThread
     from quadcosim.ports import free_offset
 
     d = tmp_path_factory.mktemp("clean")

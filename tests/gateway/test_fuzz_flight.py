@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from autopilot import HoverAutopilot, HoverLaw
-from conftest import GatewayThread, make_config
+from hover_autopilot import HoverAutopilot, HoverLaw
+from gateway_support import GatewayThread, make_config
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

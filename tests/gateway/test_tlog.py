@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections import Counter
 
 import pytest
-from autopilot import HoverAutopilot
-from conftest import make_config
+from hover_autopilot import HoverAutopilot
+from gateway_support import make_config
 from pymavlink import mavutil
 
 from quadcosim.gateway.tlog import TlogWriter

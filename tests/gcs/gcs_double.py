@@ -15,7 +15,6 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil picks the MAVLink
 
 import threading
 import time
-from collections.abc import Iterator
 
 import numpy as np
 from pymavlink import mavutil
@@ -183,7 +182,8 @@ class KinematicVehicle:
             self.velocity = np.zeros(3)
         if self.landed == LandedState.TAKEOFF and abs(self.position[2] - self.target[2]) < 0.1:
             self.landed = LandedState.IN_AIR
-            self.main, self.sub = MainMode.AUTO, AutoSubMode.LOITER
+            if (self.main, self.sub) == (MainMode.AUTO, AutoSubMode.TAKEOFF):
+                self.main, self.sub = MainMode.AUTO, AutoSubMode.LOITER
         if self.landed == LandedState.LANDING and self.position[2] > self.home[2] - 0.05:
             self.position[2] = self.home[2]
             self.landed = LandedState.ON_GROUND

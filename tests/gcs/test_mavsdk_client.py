@@ -23,6 +23,7 @@ from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E4
 from mavsdk.plugins.offboard import Offboard, PositionNedYaw  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
+from mavsdk.plugins.telemetry import LandedState as SdkLandedState  # noqa: E402
 
 
 def eventually(predicate, timeout: float = 10.0, what: str = "condition"):
@@ -68,8 +69,8 @@ def test_mavsdk_flies_a_vehicle(port_offset, sdk):
         action.set_takeoff_altitude(3.0)
         assert link.params.value("MIS_TAKEOFF_ALT") == 3.0
         action.takeoff()
-        eventually(lambda: telemetry.in_air() and abs(telemetry.position().relative_altitude_m - 3.0) < 0.15,
-                   15.0, "take-off to 3 m")
+        eventually(lambda: telemetry.landed_state() == SdkLandedState.IN_AIR, 15.0, "take-off done")
+        assert telemetry.position().relative_altitude_m == pytest.approx(3.0, abs=0.15)
         with pytest.raises(ActionError) as refused:  # disarm in flight is refused with a reason
             action.disarm()
         assert refused.value.result == ActionResult.COMMAND_DENIED

@@ -227,6 +227,10 @@ def test_mission_item_conversion_to_local_ned():
 class _Link:
     def __init__(self, stream_ok: bool = False) -> None:
         self.stream = stream_ok
+        self.notes: list[str] = []
+
+    def notify(self, text: str) -> None:
+        self.notes.append(text)
 
     def home_altitude(self) -> float:
         return 488.0
@@ -261,13 +265,15 @@ def test_commands_map_to_vehicle_requests():
     assert v.calls[-1] == ("takeoff", 5.0)  # param7 is AMSL: 493 m − home 488 m
     commands.dispatch(_long(22, nan, nan, nan, nan, nan, nan, nan), v, link)
     assert v.calls[-1] == ("takeoff", 2.5)  # NaN: MIS_TAKEOFF_ALT
-    low = commands.dispatch(_long(22, 0, 0, 0, 0, 0, 0, 100.0), v, link)
-    assert low.result == mavlink.MAV_RESULT_DENIED and "above home" in low.reason
+    assert commands.dispatch(_long(22, 0, 0, 0, 0, 0, 0, 5.0), v, link).accepted  # 5 m AMSL: below home
+    assert v.calls[-1] == ("takeoff", 2.5) and "using 2.5 m" in link.notes[-1]
     assert commands.dispatch(_long(400, 0.5), v, link).result == mavlink.MAV_RESULT_DENIED
     assert commands.dispatch(_long(176, 0.0, 4.0, 3.0), v, link).result == mavlink.MAV_RESULT_DENIED
     off = commands.dispatch(_long(176, 1.0, 6.0, 0.0), v, link)
     assert off.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and "set-point" in off.reason
     assert commands.dispatch(_long(176, 1.0, 6.0, 0.0), v, _Link(stream_ok=True)).accepted
+    assert commands.dispatch(_long(176, 1.0, 4.0, 5.0), v, link).accepted and v.calls[-1] == ("rtl",)
+    assert commands.dispatch(_long(176, 1.0, 4.0, 6.0), v, link).accepted and v.calls[-1] == ("land",)
     assert commands.dispatch(_long(commands.CMD_FORMATION_SHAPE, 1.0, 8.0), v, link).accepted
     assert v.formation == {"flying": False, "shape": 1, "spacing": 8.0}
     assert commands.dispatch(_long(commands.CMD_FORMATION_SHAPE, 5.0), v, link).result == mavlink.MAV_RESULT_DENIED

@@ -85,12 +85,16 @@ def test_connect_checks_ground_stations_make(vehicle, gcs):
 def test_arm_takeoff_land_and_refusals(vehicle, gcs):
     link, veh, _ = vehicle
     connect(gcs)
+    idle = link.battery.state.current  # disarmed: avionics only
     assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
     assert wait_for(gcs, "HEARTBEAT", condition=lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
     ack = command(gcs, mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, DEFAULT_ORIGIN[2] + 4.0)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     assert ("takeoff", pytest.approx(4.0)) in veh.calls
     assert wait_for(gcs, "EXTENDED_SYS_STATE", 8.0, lambda m: m.landed_state == LandedState.IN_AIR)
+    flying = wait_for(gcs, "BATTERY_STATUS", 3.0, lambda m: m.current_battery > 200)  # hover ≈ 3.2 A, in cA
+    assert flying is not None and link.battery.state.current > 10 * idle
+    assert link.battery.state.consumed > 0 and link.battery.state.remaining < 1.0
     ack = command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack.result == mavlink.MAV_RESULT_DENIED
     assert statustext(gcs, "in air") is not None
@@ -255,12 +259,18 @@ def test_offboard_and_loss_failsafe(vehicle, gcs):
     ack = command(gcs, mavlink.MAV_CMD_DO_SET_MODE, 1, px4_modes.MainMode.OFFBOARD, 0)
     assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # no set-point stream yet
     _setpoint(gcs, 2.0, 0.0, -3.0)
-    assert command(gcs, mavlink.MAV_CMD_DO_SET_MODE, 1, px4_modes.MainMode.OFFBOARD, 0).result == 0
+    gcs.set_mode("OFFBOARD")  # pymavlink's own PX4 mode table (what MAVProxy uses)
+    ack = wait_for(gcs, "COMMAND_ACK", condition=lambda m: m.command == mavlink.MAV_CMD_DO_SET_MODE)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    modes = set()
     deadline = time.monotonic() + 8.0
-    while abs(veh.position[0] - 2.0) > 0.05 and time.monotonic() < deadline:
+    while (abs(veh.position[0] - 2.0) > 0.05 or "OFFBOARD" not in modes) and time.monotonic() < deadline:
         _setpoint(gcs, 2.0, 0.0, -3.0)
-        time.sleep(0.05)
+        hb = wait_for(gcs, "HEARTBEAT", 0.05)
+        if hb is not None:
+            modes.add(mavutil.mode_string_v10(hb))
     assert veh.position[0] == pytest.approx(2.0, abs=0.05)
+    assert "OFFBOARD" in modes  # pymavlink decodes the PX4 custom mode
     # the stream stops: hold, then land
     assert statustext(gcs, "lost: holding") is not None
     assert statustext(gcs, "lost: landing") is not None
@@ -395,3 +405,64 @@ def test_signing_optional_accepts_unsigned(port_offset, gcs):
         link.close()
     with pytest.raises(ValueError, match="needs a signing_key"):
         start_vehicle(1, port_offset, require_signing=True)
+
+
+def test_set_mode_message_and_long_statustext(vehicle, gcs):
+    link, veh, loop = vehicle
+    connect(gcs)
+    gcs.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                          px4_modes.encode_custom_mode(px4_modes.MainMode.POSCTL))
+    assert wait_for(gcs, "HEARTBEAT", 3.0, lambda m: mavutil.mode_string_v10(m) == "POSCTL")
+    text = "obstacle ahead: the team reconfigures to a single-file line and detours around it"
+    with loop.lock:
+        link.statustext(text)
+    chunks = {}
+    while len(chunks) < 2:
+        msg = wait_for(gcs, "STATUSTEXT", condition=lambda m: m.id != 0)
+        assert msg is not None
+        chunks[msg.chunk_seq] = msg.text
+    assert chunks[0] + chunks[1] == text
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_streams_follow_the_wall_clock_not_simulation_time(port_offset, gcs):
+    from gcs_double import KinematicVehicle
+    from quadcosim.controller.groundlink import GroundLink
+
+    clock = FakeClock()
+    veh = KinematicVehicle(1)
+    with GroundLink(1, veh, offset=port_offset, clock=clock) as link:
+        for _ in range(1000):  # 20 s of simulation at 50x real time: 0.4 s of wall clock
+            veh.step()
+            link.publish(veh.snapshot())
+            clock.now += 0.0004
+        heartbeats = 0
+        while (msg := wait_for(gcs, "HEARTBEAT", 0.5)) is not None:
+            heartbeats += 1
+            assert msg.get_srcSystem() == 1
+        assert heartbeats == 1
+        assert veh.t == pytest.approx(20.0)
+        assert not link.due()
+        clock.now += 1.0
+        assert link.due()
+
+
+def test_port_layout_and_bind_errors(port_offset):
+    from gcs_double import KinematicVehicle
+    from quadcosim.controller.groundlink import GroundLink
+
+    with GroundLink(2, KinematicVehicle(2), offset=port_offset) as link:
+        assert link.local_ports == {"gcs": 18571 + port_offset, "offboard": 14581 + port_offset}
+        with pytest.raises(OSError, match="port offset"):
+            GroundLink(2, KinematicVehicle(2), offset=port_offset)
+    with GroundLink(12, KinematicVehicle(12), offset=port_offset, offboard_base=30000) as link:
+        assert link.local_ports == {"gcs": 18581 + port_offset, "offboard": 30000 + 40 + 11 + port_offset}
+    with pytest.raises(ValueError, match="sysid"):
+        GroundLink(0, KinematicVehicle(1), offset=port_offset)
