@@ -104,7 +104,9 @@ def heartbeat(f: Frame) -> mavlink.MAVLink_message:
 
 def sys_status(f: Frame) -> mavlink.MAVLink_message:
     b = f.battery
-    health = SENSORS
+    # No geofence is present; its health bit says "not breached" (MAVProxy reports a breach
+    # whenever the bit is clear, present or not).
+    health = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE
     if b.remaining < BATTERY_CRITICAL:
         health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     return mavlink.MAVLink_sys_status_message(

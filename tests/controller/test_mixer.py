@@ -59,15 +59,19 @@ def test_yaw_is_given_up_before_roll_and_pitch():
     assert np.allclose(forward(out.omega, P).as_array(), a.as_array(), rtol=1e-9, atol=1e-12)
 
 
-def test_roll_clipped_to_margin_keeps_thrust_and_pitch():
+def test_roll_and_pitch_beyond_any_yaw_are_scaled_together_keeping_thrust():
+    # With yaw free, rotor pairs (2, 4) and (1, 3) share the thrust: |U2| + |U3| ≤ U1 is the
+    # most they can give. Beyond it both are scaled by one factor k (the tilt axis is kept).
     u1 = P.m * P.g
-    out = mix(u1, 10.0, 0.1, 0.0, P)  # roll beyond what pair (2, 4) can give at this thrust
-    assert out.roll_clipped and not out.thrust_clipped and not out.pitch_clipped
+    out = mix(u1, 10.0, 0.1, 0.0, P)
+    assert out.roll_clipped and out.pitch_clipped and not out.thrust_clipped
+    k = u1 / 10.1
     a = out.achieved
     assert a.U1 == pytest.approx(u1)
-    assert a.U3 == pytest.approx(0.1)
-    assert a.U2 == pytest.approx(u1 / 2.0)  # margin at low thrust: |R|/2 = S/4, i.e. U2 = U1/2
+    assert a.U2 == pytest.approx(10.0 * k)
+    assert a.U3 == pytest.approx(0.1 * k)
     assert out.omega[1] == pytest.approx(0.0, abs=1e-6)  # rotor 2 stopped
+    assert out.omega[2] == pytest.approx(0.0, abs=1e-6)  # rotor 3 stopped
 
 
 def test_thrust_clamped_to_rotor_limits_and_speeds_in_range():
@@ -86,9 +90,6 @@ def test_any_request_gives_speeds_in_range_and_consistent_achieved(u1, u2, u3, u
     assert np.allclose(forward(out.omega, P).as_array(), out.achieved.as_array(), rtol=1e-7, atol=1e-9)
     # The thrust kept is the request clamped to what four rotors give.
     assert out.achieved.U1 == pytest.approx(min(max(u1, 0.0), 4 * P.b * W), rel=1e-9, abs=1e-12)
-    # Roll/pitch are never reduced while yaw is still non-zero and clipped by them.
-    if out.roll_clipped or out.pitch_clipped:
-        assert abs(out.achieved.U4) <= abs(u4) + 1e-15
 
 
 @pytest.mark.parametrize("bad", [(math.nan, 0, 0, 0), (5, math.inf, 0, 0), (5, 0, 0, -math.inf)])

@@ -21,7 +21,7 @@ from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.plugins.action import Action, ActionError, ActionResult  # noqa: E402
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402
 from mavsdk.plugins.offboard import Offboard, PositionNedYaw  # noqa: E402
-from mavsdk.plugins.param import Param  # noqa: E402
+from mavsdk.plugins.param import Param, ParamError  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 from mavsdk.plugins.telemetry import LandedState as SdkLandedState  # noqa: E402
 
@@ -81,6 +81,15 @@ def test_mavsdk_flies_a_vehicle(port_offset, sdk):
         assert veh.gain == 2.0
         param.set_param_int("FORM_SHAPE", 1)
         assert veh.formation["shape"] == 1 and param.get_param_int("FORM_SHAPE") == 1
+        with pytest.raises(ParamError):  # out of range: the vehicle keeps its value
+            param.set_param_float("FORM_KP", 99.0)
+        assert veh.gain == 2.0
+        with pytest.raises(ActionError) as refused:
+            action.set_takeoff_altitude(-5.0)
+        assert refused.value.result == ActionResult.PARAMETER_ERROR and link.params.value("MIS_TAKEOFF_ALT") == 3.0
+        with pytest.raises(ActionError) as refused:  # DO_REPOSITION is not implemented
+            action.goto_location(DEFAULT_ORIGIN[0], DEFAULT_ORIGIN[1], DEFAULT_ORIGIN[2] + 3.0, 0.0)
+        assert refused.value.result == ActionResult.UNSUPPORTED
 
         offboard = Offboard(system)
         offboard.set_position_ned(PositionNedYaw(north_m=3.0, east_m=0.0, down_m=-3.0, yaw_deg=0.0))
