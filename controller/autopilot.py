@@ -152,7 +152,7 @@ class HilClient:
         self._state_payload = b""
         self._gps_payload = b""
         self._sensor_usec = -1
-        self._state_usec = -1
+        self._state_usec = -2
         self._answered_usec = -1
         self._last_answer = b""
         self._pending_repeat = False
@@ -258,8 +258,12 @@ class HilClient:
                 continue
             else:
                 continue
-            if self._sensor_usec == self._state_usec and self._sensor_usec >= 0:
+            # complete when a sensor and a state message of one time have both come in since
+            # the last complete set (a re-sent set repeats both)
+            if self._sensor_usec == self._state_usec >= 0:
                 t_us = self._sensor_usec
+                self._sensor_usec = -1
+                self._state_usec = -2
                 if t_us == self.time_usec:
                     # The gateway re-sent the set: our answer was lost. Answer it again.
                     self.counters["repeats"] += 1

@@ -48,7 +48,7 @@ from quadcosim import ports
 
 from .gcs import commands as cmd
 from .gcs import mission as mission_mod
-from .gcs import offboard, params, px4_modes, signing, telemetry_streams
+from .gcs import ftp, offboard, params, px4_modes, signing, telemetry_streams
 from .gcs.battery import Battery
 from .gcs.params import Parameter, ParamKind
 from .gcs.px4_modes import AutoSubMode, MainMode
@@ -190,6 +190,7 @@ class GroundLink:
         self._recent_text: dict[str, float] = {}
         self._text_id = 0
         self._failsafe = False
+        self._handlers = self._make_handlers()
 
     # --- sockets --------------------------------------------------------------------------
     def _open(self, name: str, bind: str, port: int, remote: Address, intervals: Mapping[int, float],
@@ -355,100 +356,109 @@ class GroundLink:
         if not self._for_us(msg):
             self.stats["not_for_us"] += 1
             return
-        partner = (msg.get_srcSystem(), msg.get_srcComponent())
-        token = (index, addr)
+        req = _Request(index, ch, addr, (msg.get_srcSystem(), msg.get_srcComponent()), self.clock())
         if not signing.is_trusted(msg, self.require_signing):
             self.stats["refused_unsigned"] += 1
             if kind in ("COMMAND_LONG", "COMMAND_INT"):
-                self._ack(ch, addr, partner, msg.command, Outcome.denied("refused: message signing is required"))
+                self._ack(req, msg.command, Outcome.denied("refused: message signing is required"))
             else:
                 self._refusal(f"refused unsigned {kind}: signing is required")
             return
-        now = self.clock()
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            self._on_command(ch, addr, partner, msg)
-        elif kind == "PARAM_REQUEST_LIST":
-            for reply in params.handle_request_list(self.params):
-                self._send(ch, reply, addr)
-        elif kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
-            handler = params.handle_request_read if kind == "PARAM_REQUEST_READ" else params.handle_set
-            replies, error = handler(self.params, msg)
-            for reply in replies:
-                self._send(ch, reply, addr)
-            if error:
-                self._refusal(error)
-        elif kind == "MISSION_REQUEST_LIST":
-            self.mission.on_request_list(token, partner, msg)
-        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            self.mission.on_request(token, partner, msg)
-        elif kind == "MISSION_COUNT":
-            self._sync_mission_frame()
-            self.mission.on_count(token, partner, msg, now)
-        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            self._sync_mission_frame()
-            self.mission.on_item(token, partner, msg, now)
-        elif kind == "MISSION_CLEAR_ALL":
-            self.mission.on_clear_all(token, partner, msg)
-        elif kind == "MISSION_ACK":
-            self.mission.on_ack(token, msg)
-        elif kind == "MISSION_SET_CURRENT":
-            outcome = self.commands.mission_set_current(int(msg.seq))
-            if outcome.accepted:
-                self._send(ch, mavlink.MAVLink_mission_current_message(msg.seq, self.mission.count), addr)
-            else:
-                self._refusal(f"mission set current {msg.seq}: {outcome.reason}")
-        elif kind == "SET_MODE":  # deprecated message form of DO_SET_MODE; it has no ACK
-            main, sub = px4_modes.decode_custom_mode(msg.custom_mode)
-            request = cmd.CommandRequest(mavlink.MAV_CMD_DO_SET_MODE, (msg.base_mode, main, sub, 0.0, 0.0, 0.0, 0.0))
-            outcome = cmd.dispatch(request, self.commands, _Services(self, ch))
-            if not outcome.accepted:
-                self._refusal(outcome.reason)
-        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-            self._on_setpoint(msg, now)
-        elif kind == "MANUAL_CONTROL":
-            manual, clamped = offboard.manual_from_message(msg)
-            self.manual_watch.on_sample(now)
-            outcome = self.commands.manual_input(manual)
-            if clamped:
-                self.stats["manual_clamped"] += 1
-                self._refusal("manual control axis out of range: clamped to [-1000, 1000] (z 0..1000)")
-            if not outcome.accepted:
-                self._refusal(f"manual control refused: {outcome.reason}")
-        elif kind == "TIMESYNC":
-            if msg.tc1 == 0:
-                self._send(ch, mavlink.MAVLink_timesync_message(self._time_ns(), msg.ts1), addr)
-        elif kind == "PING":
-            if msg.target_system == 0:
-                self._send(ch, mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, *partner), addr)
-        else:
+        handler = self._handlers.get(kind)
+        if handler is None:
             log.debug("sysid %d: %s ignored", self.sysid, kind)
+            return
+        handler(req, msg)
+
+    def _reply(self, req: "_Request", msg: mavlink.MAVLink_message) -> None:
+        self._send(req.ch, msg, req.addr)
+
+    def _make_handlers(self) -> dict[str, Callable[["_Request", Any], None]]:
+        m = self.mission
+        return {
+            "COMMAND_LONG": self._on_command,
+            "COMMAND_INT": self._on_command,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": lambda r, msg: [self._reply(r, v) for v in params.handle_request_list(self.params)],
+            "PARAM_REQUEST_READ": lambda r, msg: self._on_param(r, params.handle_request_read(self.params, msg)),
+            "PARAM_SET": lambda r, msg: self._on_param(r, params.handle_set(self.params, msg)),
+            "MISSION_REQUEST_LIST": lambda r, msg: m.on_request_list(r.token, r.partner, msg),
+            "MISSION_REQUEST_INT": lambda r, msg: m.on_request(r.token, r.partner, msg),
+            "MISSION_REQUEST": lambda r, msg: m.on_request(r.token, r.partner, msg),
+            "MISSION_COUNT": lambda r, msg: m.on_count(r.token, r.partner, msg, r.now),
+            "MISSION_ITEM_INT": lambda r, msg: m.on_item(r.token, r.partner, msg, r.now),
+            "MISSION_ITEM": lambda r, msg: m.on_item(r.token, r.partner, msg, r.now),
+            "MISSION_CLEAR_ALL": lambda r, msg: m.on_clear_all(r.token, r.partner, msg),
+            "MISSION_ACK": lambda r, msg: m.on_ack(r.token, msg),
+            "MISSION_SET_CURRENT": self._on_mission_set_current,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._on_setpoint,
+            "MANUAL_CONTROL": self._on_manual,
+            "FILE_TRANSFER_PROTOCOL": lambda r, msg: self._reply(r, ftp.nak_reply(msg)),
+            "TIMESYNC": self._on_timesync,
+            "PING": self._on_ping,
+        }
+
+    def _on_param(self, req: "_Request", answer: tuple[list, str]) -> None:
+        replies, error = answer
+        for reply in replies:
+            self._reply(req, reply)
+        if error:
+            self._refusal(error)
+
+    def _on_mission_set_current(self, req: "_Request", msg: Any) -> None:
+        outcome = self.commands.mission_set_current(int(msg.seq))
+        if outcome.accepted:
+            self._reply(req, mavlink.MAVLink_mission_current_message(msg.seq, self.mission.count))
+        else:
+            self._refusal(f"mission set current {msg.seq}: {outcome.reason}")
+
+    def _on_set_mode(self, req: "_Request", msg: Any) -> None:
+        """The deprecated SET_MODE message: DO_SET_MODE without an ACK."""
+        main, sub = px4_modes.decode_custom_mode(msg.custom_mode)
+        request = cmd.CommandRequest(mavlink.MAV_CMD_DO_SET_MODE, (msg.base_mode, main, sub, 0.0, 0.0, 0.0, 0.0))
+        outcome = cmd.dispatch(request, self.commands, _Services(self, req.ch))
+        if not outcome.accepted:
+            self._refusal(outcome.reason)
+
+    def _on_manual(self, req: "_Request", msg: Any) -> None:
+        manual, clamped = offboard.manual_from_message(msg)
+        self.manual_watch.on_sample(req.now)
+        outcome = self.commands.manual_input(manual)
+        if clamped:
+            self.stats["manual_clamped"] += 1
+            self._refusal("manual control axis out of range: clamped to [-1000, 1000] (z 0..1000)")
+        if not outcome.accepted:
+            self._refusal(f"manual control refused: {outcome.reason}")
+
+    def _on_timesync(self, req: "_Request", msg: Any) -> None:
+        if msg.tc1 == 0:  # a request; tc1 != 0 is someone's answer
+            self._reply(req, mavlink.MAVLink_timesync_message(self._time_ns(), msg.ts1))
+
+    def _on_ping(self, req: "_Request", msg: Any) -> None:
+        if msg.target_system == 0:  # a request; addressed pings are answers
+            self._reply(req, mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, *req.partner))
 
     def _time_ns(self) -> int:
         if self.snapshot is not None:
             return int(self.snapshot.t_sim * 1e9)
         return int((self.clock() - self._t0) * 1e9)
 
-    def _sync_mission_frame(self) -> None:
-        snap = self.snapshot
-        if snap is not None:
-            self.mission.origin = snap.home
-            self.mission.home_alt = snap.home[2] - float(snap.home_ned[2])
-
     # --- commands ---------------------------------------------------------------------------
-    def _ack(self, ch: _Channel, addr: Address, partner: tuple[int, int], command: int, outcome: Outcome) -> None:
-        self._send(ch, mavlink.MAVLink_command_ack_message(command, outcome.result, 0, 0, *partner), addr)
+    def _ack(self, req: "_Request", command: int, outcome: Outcome) -> None:
+        self._reply(req, mavlink.MAVLink_command_ack_message(command, outcome.result, 0, 0, *req.partner))
         if outcome.result == mavlink.MAV_RESULT_UNSUPPORTED:
             log.debug("sysid %d: %s", self.sysid, outcome.reason)
         elif not outcome.accepted:
             self._refusal(outcome.reason or f"command {command} refused (result {outcome.result})")
 
-    def _on_command(self, ch: _Channel, addr: Address, partner: tuple[int, int], msg: Any) -> None:
+    def _on_command(self, req: "_Request", msg: Any) -> None:
         request = cmd.CommandRequest.from_message(msg)
-        services = _Services(self, ch)
+        services = _Services(self, req.ch)
         outcome = cmd.dispatch(request, self.commands, services)
-        self._ack(ch, addr, partner, request.command, outcome)
+        self._ack(req, request.command, outcome)
         for reply in services.after_ack:
-            self._send(ch, reply, addr)
+            self._reply(req, reply)
 
     def autopilot_version(self) -> mavlink.MAVLink_message:
         """``AUTOPILOT_VERSION``: only capabilities the link really has."""
@@ -457,7 +467,7 @@ class GroundLink:
             0x5143_0000_0000 + self.sysid, [0] * 18)
 
     # --- offboard ---------------------------------------------------------------------------
-    def _on_setpoint(self, msg: Any, now: float) -> None:
+    def _on_setpoint(self, req: "_Request", msg: Any) -> None:
         snap = self.snapshot
         try:
             if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
@@ -472,7 +482,7 @@ class GroundLink:
             return
         outcome = self.commands.offboard_setpoint(setpoint)
         if outcome.accepted:
-            self.offboard_failsafe.on_setpoint(now)
+            self.offboard_failsafe.on_setpoint(req.now)
         else:
             self.stats["setpoints_refused"] += 1
             self._refusal(f"set-point refused: {outcome.reason}")
@@ -532,6 +542,8 @@ class GroundLink:
         if snapshot.sysid != self.sysid:
             raise ValueError(f"GroundLink sysid {self.sysid} got a snapshot of sysid {snapshot.sysid}")
         self.snapshot = snapshot
+        self.mission.origin = snapshot.home
+        self.mission.home_alt = snapshot.home[2] - float(snapshot.home_ned[2])
         if snapshot.battery is None:
             self.battery.update(snapshot.t_sim, snapshot.rotor_speeds)
         sent_before = self.stats["sent"]
@@ -548,6 +560,21 @@ class GroundLink:
                     built[msg_id] = telemetry_streams.BUILDERS[msg_id](frame)
                 self._send(ch, built[msg_id])
         return self.stats["sent"] - sent_before
+
+
+@dataclass(frozen=True, slots=True)
+class _Request:
+    """Where a message came from: the channel, the sender's address and ids, and when."""
+
+    index: int
+    ch: _Channel
+    addr: Address
+    partner: tuple[int, int]
+    now: float
+
+    @property
+    def token(self) -> tuple[int, Address]:
+        return (self.index, self.addr)
 
 
 class _Services:

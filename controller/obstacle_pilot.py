@@ -32,7 +32,6 @@ import struct
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 

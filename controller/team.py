@@ -37,6 +37,7 @@ Run config (TOML, all paths relative to the working directory, which is the resu
     connect_timeout = 60.0         # s wall, waiting for a gateway to listen
     frame_timeout = 30.0           # s wall, waiting for a frame set before giving up
     broadcast_wait = 30.0          # s wall, waiting for an obstacle broadcast before going on
+    ground_links = false           # one GroundLink per team vehicle (PX4-style UDP to ground stations)
 """
 
 from __future__ import annotations
@@ -44,7 +45,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import os
 import select
 import signal
@@ -52,7 +52,7 @@ import sys
 import time
 import tomllib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +87,7 @@ class RunConfig:
     connect_timeout: float = 60.0
     frame_timeout: float = 30.0
     broadcast_wait: float = 30.0
+    ground_links: bool = False
 
 
 def load_run_config(path: str | Path) -> RunConfig:
@@ -107,7 +108,7 @@ def load_run_config(path: str | Path) -> RunConfig:
         want = type(getattr(RunConfig(), key))
         if want is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
-        if not isinstance(value, want) or isinstance(value, bool):
+        if not isinstance(value, want) or (isinstance(value, bool) and want is not bool):
             errors.append(f"{key}: must be {want.__name__}, got {value!r}")
             continue
         kwargs[key] = value
@@ -210,8 +211,16 @@ class FleetLink:
                 raise TimeoutError(f"no sensor frames from {missing} for {limit:g} s (t = {clients[0].t:.3f} s)")
             for fd, _ev in self.poller.poll(min(100.0, (limit - waited) * 1000.0 + 1.0)):
                 c = self.by_fd[fd]
-                if c.receive():
-                    c.answer_repeat()
+                try:
+                    if c.receive():
+                        c.answer_repeat()
+                except LinkClosed:
+                    # A gateway at its end time closes the link right after its last frame
+                    # set; that set is still to be answered, the others still to be gathered.
+                    self.poller.unregister(fd)
+                    del self.by_fd[fd]
+                    if not c.fresh:
+                        raise
 
     def close(self) -> None:
         for c in self.clients:
@@ -269,6 +278,65 @@ class TeamTiming:
 StepHook = Callable[[int, VehicleState, CascadeOutput, bool, str], None]
 
 
+class ScenarioCommands:
+    """The ground-station commands of a scenario run: the scenario file flies the team, so every
+    request (arm, mode, mission, set-point …) is refused with ``MAV_RESULT_DENIED`` and the reason."""
+
+    REASON = "this vehicle is flown by its scenario file; commands are not accepted"
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        from .gcs.vehicle_api import Outcome
+        from pymavlink.dialects.v20 import common as mavlink
+
+        def refuse(*_args: object, **_kwargs: object) -> Outcome:
+            return Outcome(mavlink.MAV_RESULT_DENIED, self.REASON)
+
+        return refuse
+
+
+def ground_link_hook(scenario, offset: int) -> tuple[StepHook, list]:
+    """One :class:`~quadcosim.controller.groundlink.GroundLink` per team vehicle and the step hook
+    that polls each every step and publishes its state when a stream is due (wall clock).
+
+    Returns ``(hook, links)``; close the links after the flight.
+    """
+    from quadcosim.hil import euler_to_quaternion
+
+    from .gcs.px4_modes import AutoSubMode, MainMode
+    from .gcs.vehicle_api import LandedState, VehicleSnapshot
+    from .groundlink import GroundLink
+
+    home = (scenario.home.lat, scenario.home.lon, scenario.home.alt)
+    links = []
+    try:
+        for i, _v in enumerate(scenario.team):
+            links.append(GroundLink(i + 1, ScenarioCommands(), offset))
+    except OSError:
+        for link in links:
+            link.close()
+        raise
+    starts = [np.array(v.position, dtype=float) for v in scenario.team]
+    wmax = [nominal_params(v.vehicle).omega_max for v in scenario.team]
+
+    def hook(i: int, state: VehicleState, out: CascadeOutput, armed: bool, mode: str) -> None:
+        link = links[i]
+        link.poll()
+        if not link.due():
+            return
+        on_ground = mode == "takeoff" and state.position[2] > -0.05
+        link.publish(VehicleSnapshot(
+            sysid=i + 1, t_sim=state.t, position=state.position, velocity=state.velocity, euler=state.euler,
+            quaternion=euler_to_quaternion(*state.euler), rates=state.rates, t_wall=time.monotonic(), home=home,
+            home_ned=starts[i], armed=armed, main_mode=int(MainMode.AUTO), sub_mode=int(AutoSubMode.MISSION),
+            landed_state=int(LandedState.ON_GROUND if on_ground else LandedState.IN_AIR), rotor_speeds=out.omega,
+            throttle=min(1.0, float(np.sum(out.omega**2)) / (4.0 * wmax[i] ** 2)),
+        ))  # fmt: skip
+
+    return hook, links
+
+
 def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Callable[[], bool] | None = None) -> TeamTiming:
     """Fly the scenario's team until its duration; return where the wall time went.
 
@@ -309,6 +377,10 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
     clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})") for i, v in enumerate(team)]
     fleet = None
+    links: list = []
+    if cfg.ground_links:
+        hook, links = ground_link_hook(scenario, cfg.port_offset)
+        hooks = (*hooks, hook)
     t_wall0 = time.monotonic()
     try:
         deadline = time.monotonic() + cfg.connect_timeout
@@ -369,6 +441,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             c.close()
         if traffic is not None:
             traffic.close()
+        for link in links:
+            link.close()
         for ev in planner.events:
             log.info("planner t = %.2f s: %s: %s", ev.t, ev.kind, ev.detail)
     status.write(force=True, phase="done", t=scenario.duration, steps=timing.steps, duration=scenario.duration,

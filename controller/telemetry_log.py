@@ -25,6 +25,15 @@ COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 
 
+_ROW = ",".join(["%r"] * (len(COLUMNS) - 1)) + ",%s\n"
+
+
+def _floats(values) -> list[float]:
+    """Python floats of a sequence or array (numpy scalars print and format slower)."""
+    out = values.tolist() if hasattr(values, "tolist") else [float(v) for v in values]
+    return [float(v) for v in out]
+
+
 class ControlLog:
     """Writes one vehicle's control CSV.
 
@@ -60,8 +69,8 @@ class ControlLog:
             return
         if self.every > 1 and (time_usec // self.dt_usec) % self.every:
             return
-        vals = [time_usec / 1e6, *pos_ref, *att_ref, *commands, *omega]
-        f.write(",".join(repr(float(v)) for v in vals) + "," + mode + "\n")
+        vals = (time_usec / 1e6, *_floats(pos_ref), *_floats(att_ref), *_floats(commands), *_floats(omega), mode)
+        f.write(_ROW % vals)
         self.rows += 1
 
     def flush(self) -> None:

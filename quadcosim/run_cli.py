@@ -50,6 +50,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=_speed, default=None, metavar="X", help="real-time speed factor (with --realtime)")
     parser.add_argument("--gateway-processes", type=int, default=1, metavar="N",
                         help="spread the vehicles over N gateway processes (default 1)")
+    parser.add_argument("--ground-links", action="store_true",
+                        help="PX4-style ground-station link per team vehicle (UDP to 14550 + offset): watch in QGroundControl")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -68,7 +70,8 @@ def main(args: argparse.Namespace) -> int:
         print("error: --gateway-processes must be >= 1", file=sys.stderr)
         return 2
     kwargs = dict(port_offset=args.port_offset, realtime=args.realtime, speed=args.speed,
-                  progress=not args.no_progress, gateway_processes=args.gateway_processes)  # fmt: skip
+                  progress=not args.no_progress, gateway_processes=args.gateway_processes,
+                  ground_links=args.ground_links)  # fmt: skip
     try:
         if args.compare:
             runs, report = run_compare(args.scenario, args.out, **kwargs)

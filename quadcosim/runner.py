@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from quadcosim import ports, results
-from quadcosim.scenario import Scenario, ScenarioError, dump_scenario, load_scenario, replace_in
+from quadcosim.scenario import Scenario, dump_scenario, load_scenario, replace_in
 
 log = logging.getLogger(__name__)
 
@@ -162,7 +162,17 @@ def resolve_offset(port_offset: int | str | None, scenario: Scenario) -> int:
             raise ValueError(f"--port-offset must be >= 0 or 'auto', got {port_offset}")
         return port_offset
     if port_offset in (None, "auto"):
-        return ports.free_offset(len(scenario.vehicles))
+        import socket
+
+        for _ in range(50):
+            offset = ports.free_offset(len(scenario.vehicles))
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                try:
+                    s.bind(("127.0.0.1", traffic_port(offset)))
+                except OSError:
+                    continue
+            return offset
+        raise RuntimeError("no port offset found under which every port of the run is free")
     raise ValueError(f"--port-offset must be an integer >= 0 or 'auto', got {port_offset!r}")
 
 
@@ -307,6 +317,8 @@ def run_scenario(
     progress: bool = True,
     gateway_processes: int = 1,
     folder_name: str | None = None,
+    write_results: bool = True,
+    ground_links: bool = False,
 ) -> RunResult:
     """Fly ``scenario`` and write its results folder under ``out``; see the module docstring.
 
@@ -327,6 +339,12 @@ def run_scenario(
         Gateway processes to spread the vehicles over (1 = one process for all).
     folder_name : str, optional
         Exact name of the results folder under ``out`` (default: scenario name and time).
+    write_results : bool
+        Merge telemetry and write metrics, figures and report (False: raw files and
+        ``timing.json`` only, for benchmarks).
+    ground_links : bool
+        Give every team vehicle its PX4-style ground-station link (UDP 18570 + i → 14550, and
+        the offboard ports; all moved by the offset): ground stations see the team fly.
 
     Returns
     -------
@@ -356,10 +374,13 @@ def run_scenario(
     (folder / results.SCENARIO_FILE).write_text(dump_scenario(sc), encoding="utf-8")
 
     from quadcosim.controller.team import RunConfig, dump_run_config
+    from quadcosim.fmu.build import ensure_fmu
     from quadcosim.gateway.config import config_from_mapping, dump_config
 
+    fmu = ensure_fmu()  # built once here, not by every gateway process at once
     gw_files = []
     for k, mapping in enumerate(gateway_configs(sc, offset, gateway_processes, sc.mode == "realtime", sc.speed)):
+        mapping["gateway"]["fmu"] = str(fmu)
         cfg = config_from_mapping(mapping, f"gateway config {k}")
         path = work / f"gateway{k}.toml"
         path.write_text(dump_config(cfg), encoding="utf-8")
@@ -367,7 +388,7 @@ def run_scenario(
     run_cfg = RunConfig(
         scenario=results.SCENARIO_FILE, port_offset=offset, traffic_port=traffic_port(offset),
         controller=sc.controller, raw_dir=results.RAW_DIR, status_file=f"{WORK_DIR}/status.json",
-        frame_timeout=GIVE_UP_AFTER if sc.mode == "lockstep" else 3600.0,
+        frame_timeout=GIVE_UP_AFTER if sc.mode == "lockstep" else 3600.0, ground_links=ground_links,
     )  # fmt: skip
     (work / "run.toml").write_text(dump_run_config(run_cfg), encoding="utf-8")
 
@@ -379,7 +400,8 @@ def run_scenario(
     keys = None
     t_start = time.monotonic()
     t_fly = t_start
-    last = {}
+    last: dict = {}
+    unexpected = False
     try:
         for k, path in enumerate(gw_files):
             p = _start(f"gateway{k}", ["-m", "quadcosim.runner", "gateway", str(path.relative_to(folder))], folder,
@@ -399,7 +421,7 @@ def run_scenario(
         if progress:
             from quadcosim.progress import ProgressBar
 
-            bar = ProgressBar(sc.duration, label=sc.name)
+            bar = ProgressBar(sc.duration, label=f"{sc.name} ({sc.controller})")
         if sc.mode == "realtime" and progress:
             keys = _Keys()
         error = _supervise(sc, procs, gateways, controller_p, pilots, work / "status.json", bar, keys, last)
@@ -407,11 +429,18 @@ def run_scenario(
         error = str(exc)
     except KeyboardInterrupt:
         status = "interrupted"
+    except BaseException:
+        unexpected = True
+        raise
     finally:
         if keys is not None:
             keys.close()
         wall = time.monotonic() - t_fly
+        # a second Ctrl-C must not leave processes behind or the folder half written
+        previous = _ignore_sigint()
         _stop_all(procs)
+        if unexpected:
+            _restore_sigint(previous)
         if bar is not None:
             bar.finish(float(last.get("t", 0.0)))
     if error is not None:
@@ -420,7 +449,8 @@ def run_scenario(
     sim_t = float(st.get("t", 0.0)) if st.get("phase") == "done" else float(last.get("t", st.get("t", 0.0)) or 0.0)
     report = None
     try:
-        report = results.finish_run(folder, [(i + 1, v.name) for i, v in enumerate(sc.vehicles)])
+        if write_results:
+            report = results.finish_run(folder, [(i + 1, v.name) for i, v in enumerate(sc.vehicles)])
     except Exception as exc:  # noqa: BLE001 - partial data must not hide the run's own error
         log.error("writing the results of %s failed: %s", folder, exc)
         if error is None and status == "done":
@@ -430,10 +460,22 @@ def run_scenario(
     results.write_timing(folder, wall_time_s=wall, sim_time_s=sim_t, **timing)
     if status == "done":
         shutil.rmtree(work, ignore_errors=True)
+    _restore_sigint(previous)
     result = RunResult(folder, _read_json(folder / results.TIMING_FILE), status, report)
     if error is not None:
         raise RunError(f"{error}\nresults so far (t = {sim_t:.2f} s of {sc.duration:g} s) are in {folder}", folder)
     return result
+
+
+def _ignore_sigint():
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _restore_sigint(previous) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _wait_ready(gateways: Sequence[_Proc], ready_files: Sequence[Path]) -> None:
@@ -578,31 +620,48 @@ class ScaledClock:
             self.factor = factor
 
 
-def _control_thread(clock: ScaledClock, base_speed: float) -> None:
-    speed = base_speed
-    paused = False
-    for line in sys.stdin:
+class RealTimeControl:
+    """Applies the real-time commands ``pause``, ``resume`` and ``speed X`` to a :class:`ScaledClock`.
+
+    ``base_speed`` is the speed the gateway was configured with (its clock then runs at
+    ``X / base_speed`` of the wall clock).
+    """
+
+    def __init__(self, clock: ScaledClock, base_speed: float) -> None:
+        self.clock = clock
+        self.base_speed = base_speed
+        self.speed = base_speed
+        self.paused = False
+
+    def apply(self, line: str) -> bool:
+        """Apply one command line; False (and a warning) for an unknown or invalid one."""
         words = line.split()
         if not words:
-            continue
-        if words[0] == "pause":
-            paused = True
-        elif words[0] == "resume":
-            paused = False
+            return False
+        if words == ["pause"]:
+            self.paused = True
+        elif words == ["resume"]:
+            self.paused = False
         elif words[0] == "speed" and len(words) == 2:
             try:
                 value = float(words[1])
             except ValueError:
                 value = -1.0
             if not (math.isfinite(value) and value > 0):
-                log.warning("control: 'speed %s' refused; give a speed > 0", words[1])
-                continue
-            speed = value
+                log.warning("real time: 'speed %s' refused; give a speed > 0", words[1])
+                return False
+            self.speed = value
         else:
-            log.warning("control: unknown command %r; known: pause, resume, speed X", line.strip())
-            continue
-        clock.set_factor(0.0 if paused else speed / base_speed)
-        log.warning("real time: %s", "paused" if paused else f"speed x{speed:g}")
+            log.warning("real time: unknown command %r; known: pause, resume, speed X", line.strip())
+            return False
+        self.clock.set_factor(0.0 if self.paused else self.speed / self.base_speed)
+        log.warning("real time: %s", "paused" if self.paused else f"speed x{self.speed:g}")
+        return True
+
+
+def _control_thread(control: RealTimeControl) -> None:
+    for line in sys.stdin:
+        control.apply(line)
 
 
 def gateway_main(config_path: str) -> int:
@@ -629,7 +688,7 @@ def gateway_main(config_path: str) -> int:
     if cfg.mode == "realtime":
         clock = ScaledClock()
         time.monotonic = clock  # the gateway's pacing and hold times follow this clock
-        threading.Thread(target=_control_thread, args=(clock, cfg.speed), daemon=True).start()
+        threading.Thread(target=_control_thread, args=(RealTimeControl(clock, cfg.speed),), daemon=True).start()
     try:
         serve(cfg, stop=stop)
     except (GatewayError, OSError, RuntimeError, ValueError) as exc:

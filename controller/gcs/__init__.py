@@ -4,6 +4,7 @@ Pieces, one job each:
 
 - :mod:`.vehicle_api` — the boundary to the controller process (``VehicleSnapshot`` in,
   ``VehicleCommands`` out);
+- :mod:`.commanded` — PX4-like mode logic, a ready ``VehicleCommands`` giving position targets;
 - :mod:`.px4_modes` — PX4's custom-mode encoding of flight modes in ``HEARTBEAT``;
 - :mod:`.geodesy` — flat-earth conversion between local NED and WGS-84 about the origin;
 - :mod:`.battery` — the energy model behind ``BATTERY_STATUS``;
@@ -12,7 +13,8 @@ Pieces, one job each:
 - :mod:`.params` — the parameter table and the ``PARAM_*`` protocol;
 - :mod:`.mission` — the mission protocol (upload, download, clear, current, reached);
 - :mod:`.offboard` — offboard set-points, manual control and their loss-of-stream failsafes;
-- :mod:`.signing` — MAVLink 2 message signing.
+- :mod:`.signing` — MAVLink 2 message signing;
+- :mod:`.ftp` — a NAK to MAVLink FTP, which the vehicle does not offer.
 
 :class:`quadcosim.controller.groundlink.GroundLink` ties them to the UDP sockets.
 """

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from .geodesy import geodetic_to_ned
+from .geodesy import DEFAULT_ORIGIN, geodetic_to_ned
 from .vehicle_api import MissionCommand, MissionItem, Outcome
 
 log = logging.getLogger(__name__)
@@ -187,8 +187,8 @@ class MissionProtocol:
         self.items: list[RawItem] = []
         self._upload: _Upload | None = None
         self._reached = -1
-        self.origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self.home_alt = 0.0
+        self.origin: tuple[float, float, float] = DEFAULT_ORIGIN  # of local NED; the link keeps it current
+        self.home_alt = DEFAULT_ORIGIN[2]
 
     @property
     def count(self) -> int:

@@ -19,6 +19,7 @@ from typing import Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from ..types import VehicleState
 from .geodesy import DEFAULT_ORIGIN
 
 
@@ -121,6 +122,30 @@ class VehicleSnapshot:
             raise ValueError(f"VehicleSnapshot.sysid must be in 1..255, got {self.sysid}")
         if not np.isfinite(self.t_sim) or self.t_sim < 0:
             raise ValueError(f"VehicleSnapshot.t_sim must be finite and >= 0 s, got {self.t_sim}")
+
+
+def euler_to_quaternion(euler: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) body→NED of ZYX Euler angles (φ, θ, ψ) [rad], R = Rz(ψ)·Ry(θ)·Rx(φ)."""
+    half = 0.5 * np.asarray(euler, dtype=float)
+    cr, cp, cy = np.cos(half)
+    sr, sp, sy = np.sin(half)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+def snapshot_from_state(sysid: int, state: VehicleState, **fields: object) -> VehicleSnapshot:
+    """A snapshot from the controller's :class:`~quadcosim.controller.types.VehicleState`.
+
+    ``fields`` are the other :class:`VehicleSnapshot` attributes (armed, modes, rotor speeds …);
+    the quaternion follows from the Euler angles unless given.
+    """
+    fields.setdefault("quaternion", euler_to_quaternion(state.euler))
+    return VehicleSnapshot(sysid=sysid, t_sim=state.t, position=state.position, velocity=state.velocity,
+                           euler=state.euler, rates=state.rates, **fields)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,8 @@
 """A small deterministic in-memory vehicle behind a real GroundLink, for the protocol tests.
 
-``KinematicVehicle`` implements ``VehicleCommands`` with point-mass kinematics (each axis moves
-towards its target at up to 2 m/s, 50 Hz steps), PX4-like modes and a mission follower.
+``KinematicVehicle`` is the project's ``CommandedVehicle`` (PX4-like mode logic, a ready
+``VehicleCommands``) on point-mass kinematics: each axis moves towards the target at up to
+2 m/s, in 50 Hz steps.
 It is a stand-in for the controller process so that the ground-station protocols can be
 tested alone against real clients over real UDP; the full fleet (FMU plants, gateways and the
 controller process) is tested with the runner in tests/system.
@@ -19,10 +20,9 @@ import time
 import numpy as np
 from pymavlink import mavutil
 
+from quadcosim.controller.gcs.commanded import CommandedVehicle
 from quadcosim.controller.gcs.params import Parameter, ParamKind
-from quadcosim.controller.gcs.px4_modes import AutoSubMode, MainMode
-from quadcosim.controller.gcs.vehicle_api import (
-    LandedState, ManualInput, MissionCommand, MissionItem, OffboardSetpoint, Outcome, VehicleSnapshot)
+from quadcosim.controller.gcs.vehicle_api import VehicleSnapshot
 from quadcosim.controller.groundlink import GroundLink
 
 DT = 0.02
@@ -30,176 +30,49 @@ SPEED = 2.0
 HOVER_OMEGA = 204.0
 
 
-class KinematicVehicle:
-    """VehicleCommands of a point-mass vehicle; every request is recorded in ``calls``."""
+class KinematicVehicle(CommandedVehicle):
+    """CommandedVehicle on a point mass; every VehicleCommands call is recorded in ``calls``."""
 
     def __init__(self, sysid: int, start: tuple[float, float, float] = (0.0, 0.0, 0.0), leader: bool = True) -> None:
+        super().__init__(home=np.array(start, dtype=float), leader=leader, on_ground=True)
         self.sysid = sysid
-        self.leader = leader
         self.t = 0.0
-        self.position = np.array(start, dtype=float)
-        self.velocity = np.zeros(3)
-        self.home = np.array(start, dtype=float)
-        self.target = self.position.copy()
-        self.yaw = 0.0
-        self.armed = False
-        self.main, self.sub = MainMode.AUTO, AutoSubMode.LOITER
-        self.landed = LandedState.ON_GROUND
-        self.mission: list[MissionItem] = []
-        self.mission_current = 0
-        self.mission_reached = -1
-        self.formation = {"flying": False, "shape": 0, "spacing": 10.0}
         self.gain = 1.5
-        self.manual: ManualInput | None = None
         self.calls: list[tuple] = []
-
-    # --- VehicleCommands ---------------------------------------------------------------
-    def arm(self, force: bool) -> Outcome:
-        self.calls.append(("arm", force))
-        self.armed = True
-        return Outcome.ok()
-
-    def disarm(self, force: bool) -> Outcome:
-        self.calls.append(("disarm", force))
-        if self.landed != LandedState.ON_GROUND and not force:
-            return Outcome.denied("disarm refused: vehicle in air (force with param2 = 21196)")
-        self.armed = False
-        return Outcome.ok()
-
-    def takeoff(self, altitude: float) -> Outcome:
-        self.calls.append(("takeoff", altitude))
-        if not self.armed:
-            return Outcome.denied("takeoff refused: not armed")
-        self.target = np.array([self.position[0], self.position[1], self.home[2] - altitude])
-        self.main, self.sub = MainMode.AUTO, AutoSubMode.TAKEOFF
-        self.landed = LandedState.TAKEOFF
-        return Outcome.ok()
-
-    def land(self) -> Outcome:
-        self.calls.append(("land",))
-        if self.landed == LandedState.ON_GROUND:
-            return Outcome.denied("land refused: already on the ground")
-        self.target = np.array([self.position[0], self.position[1], self.home[2]])
-        self.main, self.sub = MainMode.AUTO, AutoSubMode.LAND
-        self.landed = LandedState.LANDING
-        return Outcome.ok()
-
-    def return_to_launch(self) -> Outcome:
-        self.calls.append(("rtl",))
-        self.target = np.array([self.home[0], self.home[1], self.position[2]])
-        self.main, self.sub = MainMode.AUTO, AutoSubMode.RTL
-        return Outcome.ok()
-
-    def set_mode(self, main: int, sub: int) -> Outcome:
-        self.calls.append(("set_mode", main, sub))
-        if main == MainMode.AUTO and sub == AutoSubMode.MISSION:
-            if not self.mission:
-                return Outcome.denied("mission mode refused: no mission")
-        elif main == MainMode.AUTO and sub == AutoSubMode.LOITER:
-            self.target = self.position.copy()
-        elif main == MainMode.AUTO and sub == AutoSubMode.LAND:
-            return self.land()
-        elif main not in (MainMode.OFFBOARD, MainMode.POSCTL):
-            return Outcome.denied(f"mode {main}.{sub} not available")
-        self.main, self.sub = main, sub
-        return Outcome.ok()
-
-    def formation_start(self) -> Outcome:
-        self.calls.append(("formation_start",))
-        self.formation["flying"] = True
-        return Outcome.ok()
-
-    def formation_stop(self) -> Outcome:
-        self.calls.append(("formation_stop",))
-        self.formation["flying"] = False
-        return Outcome.ok()
-
-    def formation_shape(self, shape: int, spacing: float) -> Outcome:
-        self.calls.append(("formation_shape", shape, spacing))
-        self.formation["shape"] = shape
-        if spacing == spacing:
-            self.formation["spacing"] = spacing
-        return Outcome.ok()
-
-    def offboard_setpoint(self, setpoint: OffboardSetpoint) -> Outcome:
-        if not self.leader:
-            return Outcome.denied("follower keeps the formation")
-        self.calls.append(("setpoint", setpoint))
-        if self.main == MainMode.OFFBOARD and setpoint.position is not None:
-            self.target = setpoint.position.copy()
-        return Outcome.ok()
-
-    def manual_input(self, manual: ManualInput | None) -> Outcome:
-        self.calls.append(("manual", manual))
-        self.manual = manual
-        return Outcome.ok()
-
-    def mission_set(self, items: list[MissionItem]) -> Outcome:
-        self.calls.append(("mission_set", items))
-        self.mission = list(items)
-        self.mission_current, self.mission_reached = 0, -1
-        return Outcome.ok()
-
-    def mission_clear(self) -> Outcome:
-        self.calls.append(("mission_clear",))
-        self.mission = []
-        self.mission_current, self.mission_reached = 0, -1
-        return Outcome.ok()
-
-    def mission_set_current(self, seq: int) -> Outcome:
-        self.calls.append(("mission_set_current", seq))
-        if not 0 <= seq < len(self.mission):
-            return Outcome.denied(f"mission item {seq} does not exist ({len(self.mission)} items)")
-        self.mission_current = seq
-        return Outcome.ok()
-
-    # --- kinematics ------------------------------------------------------------------------
-    def _mission_target(self) -> None:
-        if self.mission_current >= len(self.mission):
-            return
-        item = self.mission[self.mission_current]
-        goal = np.where(np.isnan(item.position), self.position, item.position)
-        if item.command == MissionCommand.LAND:
-            goal[2] = self.home[2]
-        self.target = goal
-        radius = item.acceptance_radius or 0.3
-        if np.linalg.norm(self.position - goal) < radius:
-            self.mission_reached = self.mission_current
-            self.mission_current += 1
 
     def step(self) -> None:
         self.t += DT
-        if self.main == MainMode.AUTO and self.sub == AutoSubMode.MISSION:
-            self._mission_target()
-        if self.main == MainMode.POSCTL and self.manual is not None:
-            self.target = self.position + 0.5 * np.array([self.manual.pitch, self.manual.roll,
-                                                           -(self.manual.throttle - 0.5) * 2.0])
-        flying = self.armed and (self.landed != LandedState.ON_GROUND)
-        if flying:
+        if self.armed and self.in_air:
             self.velocity = np.clip(self.gain * (self.target - self.position), -SPEED, SPEED)
             self.position = self.position + self.velocity * DT
         else:
             self.velocity = np.zeros(3)
-        if self.landed == LandedState.TAKEOFF and abs(self.position[2] - self.target[2]) < 0.1:
-            self.landed = LandedState.IN_AIR
-            if (self.main, self.sub) == (MainMode.AUTO, AutoSubMode.TAKEOFF):
-                self.main, self.sub = MainMode.AUTO, AutoSubMode.LOITER
-        if self.landed == LandedState.LANDING and self.position[2] > self.home[2] - 0.05:
-            self.position[2] = self.home[2]
-            self.landed = LandedState.ON_GROUND
-            self.armed = False
-            self.main, self.sub = MainMode.AUTO, AutoSubMode.LOITER
+        self.update(self.t, self.position, self.velocity)
 
     def snapshot(self) -> VehicleSnapshot:
-        in_air = self.landed != LandedState.ON_GROUND
-        omega = HOVER_OMEGA if (self.armed and in_air) else (100.0 if self.armed else 0.0)
+        omega = HOVER_OMEGA if (self.armed and self.in_air) else (100.0 if self.armed else 0.0)
         return VehicleSnapshot(
             sysid=self.sysid, t_sim=self.t, position=self.position, velocity=self.velocity,
-            euler=[0.0, 0.0, self.yaw], quaternion=[1.0, 0.0, 0.0, 0.0], rates=[0.0, 0.0, 0.0],
-            t_wall=time.monotonic(), home_ned=self.home, armed=self.armed, main_mode=self.main,
-            sub_mode=self.sub, landed_state=self.landed, rotor_speeds=[omega] * 4,
-            mission_current=self.mission_current, mission_reached=self.mission_reached,
+            euler=[0.0, 0.0, self.yaw or 0.0], quaternion=[1.0, 0.0, 0.0, 0.0], rates=[0.0, 0.0, 0.0],
+            t_wall=time.monotonic(), rotor_speeds=[omega] * 4, **self.snapshot_fields(),
         )
+
+
+def _recorded(name: str, label: str):
+    method = getattr(CommandedVehicle, name)
+
+    def call(self, *args):
+        self.calls.append((label, *args))
+        return method(self, *args)
+
+    return call
+
+
+_LABELS = {"return_to_launch": "rtl", "offboard_setpoint": "setpoint", "manual_input": "manual"}
+for _name in ("arm", "disarm", "takeoff", "land", "return_to_launch", "set_mode", "formation_start", "formation_stop",
+              "formation_shape", "offboard_setpoint", "manual_input", "mission_set", "mission_clear",
+              "mission_set_current"):
+    setattr(KinematicVehicle, _name, _recorded(_name, _LABELS.get(_name, _name)))
 
 
 class VehicleLoop:

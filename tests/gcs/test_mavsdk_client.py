@@ -11,19 +11,18 @@ import math
 import time
 
 import pytest
-
 from gcs_double import start_vehicle
+from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk.plugins.action import Action, ActionError, ActionResult
+from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+from mavsdk.plugins.offboard import Offboard, PositionNedYaw
+from mavsdk.plugins.param import Param, ParamError
+from mavsdk.plugins.telemetry import FlightMode, Telemetry
+from mavsdk.plugins.telemetry import LandedState as SdkLandedState
+
 from quadcosim.controller.gcs.geodesy import DEFAULT_ORIGIN, ned_to_geodetic
 from quadcosim.controller.gcs.vehicle_api import LandedState
 
-mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.action import Action, ActionError, ActionResult  # noqa: E402
-from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402
-from mavsdk.plugins.offboard import Offboard, PositionNedYaw  # noqa: E402
-from mavsdk.plugins.param import Param, ParamError  # noqa: E402
-from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
-from mavsdk.plugins.telemetry import LandedState as SdkLandedState  # noqa: E402
 
 
 def eventually(predicate, timeout: float = 10.0, what: str = "condition"):

@@ -12,7 +12,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadcosim.controller.gcs import commands, mission, offboard, params, px4_modes, telemetry_streams
 from quadcosim.controller.gcs.battery import Battery, BatteryParams, electrical_power, terminal_current
 from quadcosim.controller.gcs.geodesy import DEFAULT_ORIGIN, geodetic_to_ned, ned_to_geodetic
-from quadcosim.controller.gcs.vehicle_api import MissionCommand, Outcome, VehicleSnapshot
+from quadcosim.controller.gcs.vehicle_api import (
+    MissionCommand, Outcome, VehicleSnapshot, euler_to_quaternion, snapshot_from_state)
+from quadcosim.controller.types import VehicleState
 
 from gcs_double import KinematicVehicle
 
@@ -278,3 +280,18 @@ def test_commands_map_to_vehicle_requests():
     assert v.formation == {"flying": False, "shape": 1, "spacing": 8.0}
     assert commands.dispatch(_long(commands.CMD_FORMATION_SHAPE, 5.0), v, link).result == mavlink.MAV_RESULT_DENIED
     assert commands.dispatch(_long(42424), v, link).result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_snapshot_from_controller_state():
+    q = euler_to_quaternion(np.array([0.0, 0.0, math.pi / 2]))
+    np.testing.assert_allclose(q, [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
+    phi, theta, psi = 0.3, -0.2, 1.1  # rotating body x by q must give R = Rz Ry Rx's first column
+    w, x, y, z = euler_to_quaternion(np.array([phi, theta, psi]))
+    first_column = [1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)]
+    np.testing.assert_allclose(first_column, [math.cos(psi) * math.cos(theta), math.sin(psi) * math.cos(theta),
+                                              -math.sin(theta)], atol=1e-12)
+    state = VehicleState(t=3.0, position=np.array([1.0, 2.0, -3.0]), velocity=np.zeros(3),
+                         euler=np.array([phi, theta, psi]), rates=np.zeros(3))
+    snap = snapshot_from_state(4, state, armed=True)
+    assert snap.sysid == 4 and snap.t_sim == 3.0 and snap.armed
+    np.testing.assert_allclose(snap.quaternion, [w, x, y, z])

@@ -144,6 +144,11 @@ def test_message_intervals_timesync_ping(vehicle, gcs):
     gcs.mav.timesync_send(0, 123456789)
     sync = wait_for(gcs, "TIMESYNC", condition=lambda m: m.ts1 == 123456789)
     assert sync is not None and sync.tc1 > 0
+    request = struct.pack("<HBBBBBBI", 5, 0, 4, 0, 0, 0, 0, 0) + b"@PARAM/param.pck"  # FTP OpenFileRO
+    gcs.mav.file_transfer_protocol_send(0, 1, 1, list(request.ljust(251, b"\0")))
+    nak = wait_for(gcs, "FILE_TRANSFER_PROTOCOL")
+    seq, _, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(nak.payload))
+    assert (seq, opcode, size, req_opcode, nak.payload[12]) == (6, 129, 1, 4, 7)  # NAK: unknown command
     gcs.mav.ping_send(42, 7, 0, 0)
     pong = wait_for(gcs, "PING", condition=lambda m: m.seq == 7)
     assert pong.time_usec == 42 and (pong.target_system, pong.target_component) == (255, 190)
@@ -462,7 +467,8 @@ def test_port_layout_and_bind_errors(port_offset):
         assert link.local_ports == {"gcs": 18571 + port_offset, "offboard": 14581 + port_offset}
         with pytest.raises(OSError, match="port offset"):
             GroundLink(2, KinematicVehicle(2), offset=port_offset)
-    with GroundLink(12, KinematicVehicle(12), offset=port_offset, offboard_base=30000) as link:
-        assert link.local_ports == {"gcs": 18581 + port_offset, "offboard": 30000 + 40 + 11 + port_offset}
+    base = 20000  # a configurable base beyond the tenth vehicle
+    with GroundLink(12, KinematicVehicle(12), offset=port_offset, offboard_base=base) as link:
+        assert link.local_ports == {"gcs": 18581 + port_offset, "offboard": base + 40 + 11 + port_offset}
     with pytest.raises(ValueError, match="sysid"):
         GroundLink(0, KinematicVehicle(1), offset=port_offset)

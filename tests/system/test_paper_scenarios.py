@@ -61,7 +61,10 @@ def test_scenario2_stationary_obstacle(module_tmp, flight):
     _team_separated(m)
     _formation_holds(m, rmse_after=0.1, t_converged=20.0)
     leader = load_run(result.folder).leader()
-    assert leader.data["x"][-1] > 100.0  # the path resumed past the block
+    # past the block (x_max = 45 m) and back on the path y = 0 after a detour to the right
+    assert leader.data["x"][-1] > 60.0
+    assert abs(leader.data["y"][-1]) < 0.2
+    assert leader.data["y"].max() > 8.0
 
 
 def test_scenario2_moving_obstacles(module_tmp, flight):

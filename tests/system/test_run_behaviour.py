@@ -3,10 +3,10 @@ gateway or Ctrl-C still leaving what was flown."""
 
 from __future__ import annotations
 
-import filecmp
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -116,3 +116,50 @@ def test_interrupt_stops_every_process_and_keeps_the_flight(tmp_path, port_offse
     t_end = [v.t[-1] for v in run.vehicles]
     assert all(2.0 <= t < 60.0 for t in t_end)
     assert (folder / "timing.json").exists() and (folder / "metrics.json").exists()
+
+
+def test_ground_stations_see_every_team_vehicle(tmp_path, port_offset, flight):
+    import threading
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from quadcosim.ports import gcs_port
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port(port_offset)))
+    gcs.settimeout(0.2)
+    seen: dict[int, set[str]] = {}
+    done = threading.Event()
+
+    def listen() -> None:
+        mav = mavlink.MAVLink(None)
+        mav.robust_parsing = True
+        while not done.is_set():
+            try:
+                data = gcs.recv(65535)
+            except TimeoutError:
+                continue
+            for msg in mav.parse_buffer(data) or []:
+                seen.setdefault(msg.get_srcSystem(), set()).add(msg.get_type())
+
+    t = threading.Thread(target=listen)
+    t.start()
+    try:
+        result, _ = flight("paper_scenario1", tmp_path, duration=4.0, port_offset=port_offset, ground_links=True)
+    finally:
+        done.set()
+        t.join()
+        gcs.close()
+    assert result.status == "done"
+    for sysid in (1, 2, 3):
+        assert {"HEARTBEAT", "GLOBAL_POSITION_INT"} <= seen.get(sysid, set()), (sysid, seen)
+
+
+def test_realtime_run_flies_on_the_wall_clock(tmp_path, port_offset, flight):
+    # 2 s of flight at 4x: the gateways pace the plant, the controller answers what comes
+    result, m = flight("paper_scenario1", tmp_path, duration=2.0, port_offset=port_offset, realtime=True, speed=4.0)
+    assert result.status == "done"
+    run = load_run(result.folder)
+    for v in run.team():
+        assert v.t[-1] == pytest.approx(2.0)
+        assert abs(v.data["z"] + 10.0).max() < 0.1, v.name  # hovering at 10 m throughout

@@ -1,0 +1,313 @@
+"""The autopilot side of the HIL link, the obstacle broadcasts and the controller's log.
+
+The gateway tests use the real gateway (real FMU through fmpy) over loopback TCP; the link
+tests play the simulator with a small TCP server of their own, to make it re-send and garble.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+
+from quadcosim import hil, ports
+from quadcosim.controller.autopilot import HilClient, LinkClosed, controls_from_omega, state_from_payload
+from quadcosim.controller.obstacle_pilot import (
+    TrafficReceiver,
+    broadcast_stamp_ms,
+    decode_global_position_int,
+    encode_global_position_int,
+)
+from quadcosim.controller.team import FleetLink, build_cascade, load_run_config
+from quadcosim.controller.telemetry_log import COLUMNS, ControlLog
+from quadcosim.controller.types import PositionReference
+from quadcosim.geo import Home
+from quadcosim.results import CONTROL_COLUMNS
+
+HOME = Home()
+
+
+def _frames(enc: hil.Encoder, t_us: int, pos=(0.0, 0.0, -10.0), quat=(1.0, 0.0, 0.0, 0.0)) -> bytes:
+    sensor = hil.encode_hil_sensor_values(enc, t_us, [0.0, 0.0, -9.81] + [0.0] * 6 + [101325.0, 0.0, 498.0, 288.15],
+                                          hil.FIELDS_ALL)  # fmt: skip
+    state = hil.encode_hil_state_values(enc, t_us, quat, (0.0, 0.0, 0.0), pos, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), HOME)
+    return sensor + state
+
+
+class _Simulator:
+    """A test peer playing the gateway: a TCP server that sends what the test says."""
+
+    def __init__(self) -> None:
+        self.server = socket.socket()
+        self.server.bind(("127.0.0.1", 0))
+        self.server.listen(1)
+        self.port = self.server.getsockname()[1]
+        self.conn: socket.socket | None = None
+        self.enc = hil.Encoder(1, hil.SIMULATOR_COMPONENT_ID)
+        self.parser = hil.FrameParser(accept_msgids=(hil.MSG_HIL_ACTUATOR_CONTROLS,))
+
+    def accept(self) -> None:
+        self.conn, _ = self.server.accept()
+        self.conn.settimeout(5.0)
+
+    def answers(self, n: int) -> list[hil.Frame]:
+        out: list[hil.Frame] = []
+        while len(out) < n:
+            out += self.parser.feed(self.conn.recv(4096))
+        return out
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+        self.server.close()
+
+
+@pytest.fixture
+def sim():
+    s = _Simulator()
+    yield s
+    s.close()
+
+
+def _connected(sim: _Simulator) -> HilClient:
+    client = HilClient(1, sim.port, home=HOME, name="vehicle 0")
+    t = threading.Thread(target=sim.accept)
+    t.start()
+    client.connect(timeout=5.0)
+    t.join()
+    return client
+
+
+def _wait_fresh(client: HilClient, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not client.receive():
+        assert time.monotonic() < deadline
+        time.sleep(0.001)
+
+
+def test_answer_echoes_time_and_repeat_is_answered_again(sim):
+    client = _connected(sim)
+    sim.conn.sendall(_frames(sim.enc, 4000))
+    _wait_fresh(client)
+    assert client.fresh and client.time_usec == 4000
+    client.send_controls([0.5, 0.5, 0.5, 0.5], armed=True)
+    first = sim.answers(1)[0]
+    msg = hil.decode_hil_actuator_controls(first.payload)
+    assert msg.time_usec == 4000 and msg.lockstep and msg.armed
+    assert msg.controls[:4] == (0.5, 0.5, 0.5, 0.5)
+    assert not client.fresh
+    # the simulator lost the answer and re-sends the same frame set: the same answer again
+    sim.conn.sendall(_frames(sim.enc, 4000))
+    _wait_fresh(client)
+    assert not client.fresh
+    assert client.answer_repeat()
+    again = sim.answers(1)[0]
+    assert again.raw == first.raw
+    assert client.counters["repeats"] == 1 and client.counters["reanswers"] == 1
+    client.close()
+
+
+def test_garbage_between_frame_sets_is_dropped(sim):
+    client = _connected(sim)
+    rng = random.Random(3)
+    junk = bytes(rng.randrange(256) for _ in range(300)).replace(b"\xfd", b"\x00")
+    sim.conn.sendall(junk + _frames(sim.enc, 8000, pos=(3.0, -4.0, -12.0)) + junk[:50])
+    _wait_fresh(client)
+    assert client.time_usec == 8000
+    assert client.state.position == pytest.approx([3.0, -4.0, -12.0], abs=0.012)  # degE7 quantisation
+    assert client.parser.counters.bytes_skipped == 350
+    client.close()
+
+
+def test_nan_controls_are_refused_and_clipped_controls_clamped(sim):
+    client = _connected(sim)
+    sim.conn.sendall(_frames(sim.enc, 0))
+    _wait_fresh(client)
+    client.send_controls([0.4, 0.4, 0.4, 0.4])
+    sim.answers(1)
+    sim.conn.sendall(_frames(sim.enc, 4000))
+    _wait_fresh(client)
+    client.send_controls([float("nan"), 1.5, -0.2, 0.3])
+    msg = hil.decode_hil_actuator_controls(sim.answers(1)[0].payload)
+    assert msg.controls[:4] == pytest.approx((0.4, 1.0, 0.0, 0.3))
+    assert client.counters["controls_refused"] == 1 and client.counters["controls_clipped"] == 2
+    client.close()
+
+
+def test_closed_link_is_reported_after_the_last_frame_set(sim):
+    client = _connected(sim)
+    sim.conn.sendall(_frames(sim.enc, 0))
+    sim.conn.close()
+    sim.conn = None
+    _wait_fresh(client)  # the last frame set comes first
+    with pytest.raises(LinkClosed, match="closed the HIL link"):
+        for _ in range(100):
+            client.receive()
+            time.sleep(0.01)
+
+
+def test_connect_gives_up_with_a_clear_error():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with pytest.raises(ConnectionError, match=f"no gateway listens on 127.0.0.1:{port}"):
+        HilClient(1, port).connect(timeout=0.3)
+
+
+def test_controls_from_omega_normalises_and_clips():
+    u, clipped = controls_from_omega([0.0, 300.0, 600.0, 700.0], 600.0)
+    assert u == [0.0, 0.5, 1.0, 1.0] and clipped == 1
+    u, clipped = controls_from_omega([-5.0, 0.0, 0.0, 0.0], 600.0)
+    assert u[0] == 0.0 and clipped == 1
+    with pytest.raises(ValueError, match="omega_max"):
+        controls_from_omega([0.0] * 4, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    q=st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda q: sum(x * x for x in q) > 0.1),
+    pos=st.tuples(st.floats(-500, 500), st.floats(-500, 500), st.floats(-100, 0)),
+    vel=st.tuples(*[st.floats(-20, 20)] * 3),
+)
+def test_fast_state_decode_equals_the_codec(q, pos, vel):
+    n = math.sqrt(sum(x * x for x in q))
+    quat = [x / n for x in q]
+    enc = hil.Encoder(2, 200)
+    frame = hil.encode_hil_state_values(enc, 123456, quat, (0.1, -0.2, 0.3), pos, vel, (0.0, 0.0, -9.81), HOME)
+    payload = hil.FrameParser().feed(frame)[0].payload
+    fast = state_from_payload(payload, HOME)
+    ref = hil.decode_hil_state_quaternion(payload, HOME).vehicle_state()
+    assert fast.t == ref.t
+    for name in ("position", "velocity", "euler", "rates"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name))
+
+
+# -- a real gateway ------------------------------------------------------------------------------
+
+
+def test_hover_through_a_real_gateway_over_tcp(port_offset, tmp_path):
+    from quadcosim.gateway.config import single_vehicle_config
+    from quadcosim.gateway.config import replace as _replace  # dataclasses.replace re-exported
+    from quadcosim.gateway.server import serve
+
+    cfg = single_vehicle_config(0, port_offset=port_offset, end_time=2.0, connect_timeout=30.0)
+    v = _replace(cfg.vehicles[0], initial=_replace(cfg.vehicles[0].initial, position=(0.0, 0.0, -10.0)),
+                 telemetry=tmp_path / "plant.csv")  # fmt: skip
+    cfg = _replace(cfg, vehicles=(v,))
+    summary: dict = {}
+    gw = threading.Thread(target=lambda: summary.update(serve(cfg)), daemon=True)
+    gw.start()
+    client = HilClient(1, ports.hil_port(0, port_offset), home=HOME, name="vehicle 0")
+    client.connect(timeout=30.0)
+    fleet = FleetLink([client])
+    cascade = build_cascade("os4", "backstepping")
+    ref = PositionReference(np.array([1.0, 0.0, -10.0]))
+    z = []
+    while True:
+        fleet.gather()
+        s = client.state
+        z.append(s.position[2])
+        out = cascade.step(s, ref, 0.004)
+        u, _ = controls_from_omega(out.omega, cascade.params.omega_max)
+        client.send_controls(u)
+        if client.time_usec >= 2_000_000:
+            break
+    gw.join(timeout=30.0)
+    client.close()
+    assert len(z) == 501  # t = 0 … 2 s in 4 ms steps, every one answered
+    assert max(abs(zk + 10.0) for zk in z) < 0.05  # altitude held while moving 1 m north
+    assert s.position[0] > 0.3
+    c = summary["vehicles"][0]["counters"]
+    assert c["actuator_accepted"] == 500 and c["stale_answers"] == 0 and c["controls_clamped"] == 0
+    assert summary["vehicles"][0]["counters"]["heartbeats_received"] == 2  # 1 Hz of sim time, t = 0 and 1 s
+
+
+# -- obstacle broadcasts ---------------------------------------------------------------------------
+
+
+def test_global_position_int_matches_pymavlink_byte_for_byte():
+    enc = hil.Encoder(4, 1)
+    pos, vel, yaw = (12.5, -3.25, -10.0), (1.0, -0.5, 0.02), math.radians(123.4)
+    ours = encode_global_position_int(enc, 7_300_000, pos, vel, yaw, HOME)
+    from quadcosim.geo import ned_to_geodetic
+
+    lat, lon, alt = ned_to_geodetic(*pos, HOME)
+    mav = mavlink.MAVLink(None, srcSystem=4, srcComponent=1)
+    msg = mavlink.MAVLink_global_position_int_message(7300, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
+                                                      10000, 100, -50, 2, 12340)  # fmt: skip
+    assert ours == msg.pack(mav)
+    ms, p, v = decode_global_position_int(hil.FrameParser().feed(ours)[0].payload, HOME)
+    assert ms == 7300
+    assert p == pytest.approx(pos, abs=0.012) and v == pytest.approx(vel, abs=0.005)
+
+
+def test_broadcast_stamp_is_the_latest_sent_at_or_before_t():
+    assert broadcast_stamp_ms(0, 100_000, 4000) == 0
+    assert broadcast_stamp_ms(99_999, 100_000, 4000) == 0
+    assert broadcast_stamp_ms(100_000, 100_000, 4000) == 100
+    assert broadcast_stamp_ms(196_000, 100_000, 4000) == 100
+    # with a step that does not divide the period, broadcast 1 goes out at 102 ms
+    assert broadcast_stamp_ms(100_000, 100_000, 3000) == 0
+    assert broadcast_stamp_ms(102_000, 100_000, 3000) == 102
+
+
+def test_traffic_receiver_waits_for_the_report_of_the_time(port_offset, scenarios_dir):
+    from quadcosim.scenario import load_scenario
+
+    sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
+    port = 14560 + port_offset
+    rx = TrafficReceiver(sc, port, port_offset, HOME)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    enc = {4: hil.Encoder(4, 1), 5: hil.Encoder(5, 1), 9: hil.Encoder(9, 1)}
+    try:
+        for t_ms in (0, 100, 200):
+            for sysid, x in ((4, 30.0), (5, 160.0)):
+                tx.sendto(encode_global_position_int(enc[sysid], t_ms * 1000, (x + t_ms / 1000, 0.0, -10.0), (0, 0, 0), 0.0, HOME),
+                          ("127.0.0.1", port))  # fmt: skip
+        tx.sendto(b"\xfd garbage", ("127.0.0.1", port))
+        tx.sendto(encode_global_position_int(enc[9], 100_000, (0.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME), ("127.0.0.1", port))
+        tracks = rx.tracks_at(196_000, wait=5.0)
+        assert set(tracks) == {"slow_uav", "oncoming_uav"}
+        assert tracks["slow_uav"][0] == pytest.approx(0.1)
+        assert tracks["slow_uav"][1][0] == pytest.approx(30.1, abs=0.012)
+        assert tracks["oncoming_uav"][1][0] == pytest.approx(160.1, abs=0.012)
+        # a report not yet sent is waited for (here: in vain, then the latest is used)
+        tracks = rx.tracks_at(300_000, wait=0.3)
+        assert tracks["slow_uav"][0] == pytest.approx(0.2)
+        assert rx.late == 2  # one per obstacle
+    finally:
+        tx.close()
+        rx.close()
+
+
+# -- the controller's CSV and config -----------------------------------------------------------------
+
+
+def test_control_log_columns_and_decimation(tmp_path):
+    assert COLUMNS == ("t", *CONTROL_COLUMNS, "mode")
+    lg = ControlLog(tmp_path / "c.csv", every=2, dt=0.004)
+    for k in range(5):
+        lg.write(k * 4000, (1.0, 2.0, -10.0), (0.0, 0.1, 0.0), (5.2, 0.0, 0.01, 0.0), (200.0, 201.0, 202.0, 203.0), "formation")
+    lg.close()
+    rows = (tmp_path / "c.csv").read_text().splitlines()
+    assert rows[0].split(",") == list(COLUMNS)
+    assert [r.split(",")[0] for r in rows[1:]] == ["0.0", "0.008", "0.016"]
+    assert rows[1].split(",")[-1] == "formation"
+
+
+def test_run_config_errors_name_the_key(tmp_path):
+    p = tmp_path / "run.toml"
+    p.write_text('port_offset = "x"\nspeed_up = 2\ncontroller = "pid"\n')
+    with pytest.raises(ValueError) as info:
+        load_run_config(p)
+    msg = str(info.value)
+    assert "port_offset: must be int" in msg and "speed_up: unknown key" in msg and "controller: 'pid'" in msg

@@ -1,0 +1,100 @@
+"""What the runner writes before it starts anything: gateway configs, ports, progress text."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+
+from quadcosim.gateway.config import config_from_mapping
+from quadcosim.progress import ProgressBar
+from quadcosim.runner import gateway_configs, resolve_offset, traffic_port
+from quadcosim.scenario import load_scenario
+
+
+@pytest.mark.parametrize("name", ["paper_scenario1", "paper_scenario2_static", "paper_scenario2_moving",
+                                  "paper_disturbance", "takeoff"])  # fmt: skip
+def test_every_shipped_scenario_gives_valid_gateway_configs(name, scenarios_dir):
+    sc = load_scenario(scenarios_dir / f"{name}.toml")
+    cfgs = [config_from_mapping(m) for m in gateway_configs(sc, 1000, processes=2)]
+    vehicles = [v for c in cfgs for v in c.vehicles]
+    assert [v.instance for v in vehicles] == list(range(len(sc.vehicles)))
+    assert [v.sysid for v in vehicles] == [i + 1 for i in range(len(sc.vehicles))]
+    assert [v.name for v in vehicles] == [v.name for v in sc.vehicles]
+    for c in cfgs:
+        assert c.mode == "lockstep" and c.port_offset == 1000 and c.end_time == sc.duration and c.dt == sc.dt
+        assert c.epoch_usec == round(sc.epoch_unix * 1e6)
+    for v, s in zip(vehicles, sc.vehicles):
+        assert str(v.telemetry) == f"raw/{v.sysid}_{s.name}.plant.csv"
+        assert str(v.tlog) == f"mavlink/{v.sysid}_{s.name}.tlog"
+
+
+def test_start_states_and_disturbances_reach_the_gateway(scenarios_dir):
+    sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
+    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    by_name = {v.name: v for v in cfg.vehicles}
+    assert by_name["follower1"].initial.position == (7.0, 5.0, -10.0)
+    # an obstacle starts hovering at its first waypoint at its altitude
+    assert by_name["oncoming_uav"].initial.position == (160.0, 0.0, -10.0)
+    sc = load_scenario(scenarios_dir / "paper_disturbance.toml")
+    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    ev = {v.name: v.disturbances for v in cfg.vehicles}
+    assert [e.time for e in ev["follower2"]] == [39.0]
+    assert ev["leader"][0].force == (2.0, 2.0, -2.0) and ev["leader"][0].duration == 0.2
+    sc = load_scenario(scenarios_dir / "takeoff.toml")
+    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    assert all(v.initial.position[2] == 0.0 for v in cfg.vehicles)  # on the ground
+
+
+def test_ports_and_offsets(scenarios_dir):
+    sc = load_scenario(scenarios_dir / "paper_scenario1.toml")
+    assert resolve_offset(7, sc) == 7
+    assert resolve_offset("auto", sc) >= 1000
+    with pytest.raises(ValueError, match="port-offset"):
+        resolve_offset(-1, sc)
+    assert traffic_port(100) == 14660
+
+
+def test_progress_line():
+    bar = ProgressBar(60.0, stream=io.StringIO(), width=10, label="s1")
+    line = bar.line(30.0, 2.0)
+    assert line.startswith("s1 [#####.....]")
+    assert "30.00/60.00 s sim" in line and "x  15.0 real time" in line and "ETA     2 s" in line
+    assert "ETA     ? s" in bar.line(0.0, 0.0)  # no speed yet, no estimate
+
+
+def test_scaled_clock_pauses_and_changes_speed():
+    from quadcosim.runner import ScaledClock
+
+    now = [100.0]
+    clock = ScaledClock(lambda: now[0])  # starts at the real time, factor 1
+    now[0] = 101.0
+    assert clock() == 101.0
+    clock.set_factor(0.0)  # paused at 101
+    now[0] = 103.0
+    assert clock() == 101.0
+    clock.set_factor(2.0)  # resumed at double speed
+    now[0] = 104.0
+    assert clock() == 103.0
+    clock.set_factor(0.5)
+    now[0] = 106.0
+    assert clock() == 104.0
+
+
+def test_realtime_commands_drive_the_gateway_clock():
+    from quadcosim.runner import RealTimeControl, ScaledClock
+
+    now = [0.0]
+    control = RealTimeControl(ScaledClock(lambda: now[0]), base_speed=2.0)
+    assert control.apply("speed 4")  # twice the configured speed
+    now[0] = 1.0
+    assert control.clock() == 2.0
+    assert control.apply("pause")
+    now[0] = 5.0
+    assert control.clock() == 2.0
+    assert control.apply("resume")
+    now[0] = 6.0
+    assert control.clock() == 4.0
+    for bad in ("speed -1", "speed nan", "speed fast", "faster", ""):
+        assert not control.apply(bad), bad
+    assert control.speed == 4.0 and not control.paused
