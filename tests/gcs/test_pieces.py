@@ -43,8 +43,9 @@ def test_base_mode_has_custom_and_armed_flags():
 
 # --- geodesy ---------------------------------------------------------------------------------
 def test_flat_earth_round_trip_and_scale():
-    lat, lon, alt = ned_to_geodetic(np.array([111.32, 0.0, -10.0]), DEFAULT_ORIGIN)
-    assert lat - DEFAULT_ORIGIN[0] == pytest.approx(1e-3, rel=1e-3)  # 1 mdeg of latitude ≈ 111.3 m
+    # The meridian arc of 1 mdeg of latitude at 47.4° N is 111.18 m on WGS-84.
+    lat, lon, alt = ned_to_geodetic(np.array([111.18, 0.0, -10.0]), DEFAULT_ORIGIN)
+    assert lat - DEFAULT_ORIGIN[0] == pytest.approx(1e-3, rel=2e-4)
     assert lon == DEFAULT_ORIGIN[1] and alt == pytest.approx(498.0)
     point = np.array([-37.5, 212.25, 3.0])
     np.testing.assert_allclose(geodetic_to_ned(*ned_to_geodetic(point, DEFAULT_ORIGIN), DEFAULT_ORIGIN), point, atol=1e-9)
