@@ -141,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     c = results["scenario1_anfis"]["controller"]
     steps = max(1, c["steps"])
     print(f"- scenario 1: the controller process is the bottleneck: per step {1e6 * c['wall'] / steps:.0f} us, of which "
-          f"planner {1e6 * c['planner'] / steps:.0f} us and 3 cascades {1e6 * c['cascades'] / steps:.0f} us of pure-Python "
-          f"control law; waiting for the gateway (3 FMU steps + MAVLink + one shared round trip) "
+          f"planner {1e6 * c['planner'] / steps:.0f} us and 3 cascades with their answers and logs {1e6 * c['cascades'] / steps:.0f} us "
+          f"(pure-Python control laws: ~35 us backstepping, ~60-100 us ANFIS cascade per vehicle); waiting for the gateway "
+          f"(3 FMU steps + MAVLink + one shared round trip) "
           f"{1e6 * c['wait'] / steps:.0f} us. 25x real time needs <= 160 us per step for the whole loop.")  # fmt: skip
     big = results.get(f"team{sizes[-1]}_1gw")
     if big:
@@ -151,8 +152,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"- {sizes[-1]} vehicles: per step {1e6 * cb['wall'] / sb:.0f} us, i.e. "
               f"{1e6 * cb['wall'] / sb / sizes[-1]:.0f} us per vehicle (cascade + codec in the controller, FMU + codec in the "
               f"gateway, which run one after the other in lockstep); 1x real time needs <= {4000 / sizes[-1]:.0f} us per vehicle.")  # fmt: skip
-    print("- memory: each Python process costs ~25-40 MB (interpreter, numpy, fmpy); the FMU instance itself a few MB, "
-          "so the per-vehicle figure falls with team size.")
+    print("- memory: each Python process costs ~25-50 MB (interpreter, numpy, fmpy); the FMU instance itself a few MB, "
+          "so the per-vehicle figure falls with team size; one gateway process per vehicle costs ~50 MB each.")
+    print("- gateway processes: one process for all vehicles is as fast or faster than several on 2 cores (the runner's default).")
     (tmp / "bench_run.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
     print(f"\nraw figures: {tmp / 'bench_run.json'}")
     return 0

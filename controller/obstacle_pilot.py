@@ -158,7 +158,8 @@ class TrafficReceiver:
     def tracks_at(self, t_usec: int, wait: float = 30.0) -> dict[str, tuple[float, np.ndarray]]:
         """The report of every obstacle valid at team time ``t_usec``: name -> (t_report [s], NED [m]).
 
-        Waits (up to ``wait`` wall seconds in all) for reports not yet received.
+        Waits (up to ``wait`` wall seconds in all) for reports not yet received; with
+        ``wait = 0`` (real time) it takes the latest report stamped at or before ``t_usec``.
         """
         out: dict[str, tuple[float, np.ndarray]] = {}
         deadline = None
@@ -166,7 +167,7 @@ class TrafficReceiver:
         for name, period in self.period.items():
             want = broadcast_stamp_ms(t_usec, period, self.dt_usec)
             got = self.reports[name]
-            while want not in got:
+            while want not in got and wait > 0:
                 self.drain()
                 if want in got:
                     break
@@ -202,7 +203,8 @@ def fly_obstacles(scenario, cfg) -> int:
     control steps flown.
     """
     from .path import obstacle_pilot_path
-    from .team import FleetLink, build_cascade
+    from .autopilot import LinkClosed
+    from .team import FleetLink, RunEnded, build_cascade
     from .types import PositionReference
 
     obs = scenario.moving_obstacles
@@ -229,10 +231,14 @@ def fly_obstacles(scenario, cfg) -> int:
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
-        fleet = FleetLink(clients, cfg.frame_timeout)
         lockstep = scenario.mode == "lockstep"
+        grace = None if lockstep else max(0, end_usec - int(0.5e6))
+        fleet = FleetLink(clients, cfg.frame_timeout, grace)
         while True:
-            fresh = fleet.gather(need_all=lockstep)
+            try:
+                fresh = fleet.gather(need_all=lockstep)
+            except RunEnded:
+                break
             for k in fresh:
                 c = clients[k]
                 st = c.state
@@ -241,7 +247,12 @@ def fly_obstacles(scenario, cfg) -> int:
                 ref = PositionReference(position=sample.position, velocity=sample.velocity, acceleration=sample.acceleration)
                 out = cascades[k].step(st, ref, dt)
                 u, _ = controls_from_omega(out.omega, cascades[k].params.omega_max)
-                c.send_controls(u, armed=True, lockstep=lockstep)
+                try:
+                    c.send_controls(u, armed=True, lockstep=lockstep)
+                except LinkClosed:
+                    if grace is None or t_us < grace:
+                        raise
+                    continue  # real time: its gateway ended while older frames were answered
                 kb = t_us // periods[k]
                 if kb > last_k[k]:
                     last_k[k] = kb

@@ -164,6 +164,10 @@ def build_cascade(vehicle: str, inner: str) -> Cascade:
 # -- the lockstep exchange ---------------------------------------------------------------------
 
 
+class RunEnded(LinkClosed):
+    """Every gateway closed its link at the end of a real-time run."""
+
+
 class FleetLink:
     """The HIL links of several vehicles, gathered together.
 
@@ -173,11 +177,16 @@ class FleetLink:
         Connected clients.
     frame_timeout : float
         Wall seconds to wait for a frame set before :meth:`gather` raises.
+    end_grace_usec : int, optional
+        Real time only: links closed after this simulation time [µs] mark the end of the run
+        (:class:`RunEnded`), not a failure.
     """
 
-    def __init__(self, clients: Sequence[HilClient], frame_timeout: float = 30.0) -> None:
+    def __init__(self, clients: Sequence[HilClient], frame_timeout: float = 30.0, end_grace_usec: int | None = None) -> None:
         self.clients = list(clients)
         self.frame_timeout = frame_timeout
+        #: real time: a link closed after this time is the end of the run, not a failure
+        self.end_grace_usec = end_grace_usec
         self.poller = select.poll()
         self.by_fd = {}
         for c in self.clients:
@@ -205,6 +214,10 @@ class FleetLink:
             if (len(fresh) == len(clients)) if need_all else fresh:
                 self.wait_time += time.monotonic() - t0
                 return fresh
+            if all(c.closed and not c.fresh for c in clients):
+                if self.end_grace_usec is not None and all(c.time_usec >= self.end_grace_usec for c in clients):
+                    raise RunEnded("every gateway ended its run")
+                raise LinkClosed(f"every gateway closed its HIL link (t = {clients[0].t:.3f} s)")
             waited = time.monotonic() - t0
             if waited > limit:
                 missing = ", ".join(c.name for c in clients if not c.fresh)
@@ -219,8 +232,13 @@ class FleetLink:
                     # set; that set is still to be answered, the others still to be gathered.
                     self.poller.unregister(fd)
                     del self.by_fd[fd]
-                    if not c.fresh:
-                        raise
+                    if c.fresh:
+                        continue
+                    if self.end_grace_usec is not None and c.time_usec >= self.end_grace_usec:
+                        # real time: the gateway's last frames may come while older ones are
+                        # still being answered; its close at the end is not a failure
+                        continue
+                    raise
 
     def close(self) -> None:
         for c in self.clients:
@@ -386,7 +404,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
-        fleet = FleetLink(clients, cfg.frame_timeout)
+        grace = None if lockstep else max(0, end_usec - int(0.5e6))
+        fleet = FleetLink(clients, cfg.frame_timeout, grace)
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
         ground = scenario.start == "ground"
         climb = planner.climb_time if ground else 0.0
@@ -395,7 +414,10 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         while True:
             if stop is not None and stop():
                 break
-            fresh = fleet.gather(need_all=lockstep or any(s is None for s in states))
+            try:
+                fresh = fleet.gather(need_all=lockstep or any(s is None for s in states))
+            except RunEnded:
+                break
             for i in fresh:
                 states[i] = clients[i].state
             if lockstep:
@@ -409,7 +431,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
                 t_us = max(clients[i].time_usec for i in fresh)
             t = t_us / 1e6
             a = time.perf_counter()
-            tracks = traffic.tracks_at(t_us, cfg.broadcast_wait) if traffic is not None else None
+            # lockstep waits for the broadcast of this very time (determinism); real time takes the latest
+            tracks = traffic.tracks_at(t_us, cfg.broadcast_wait if lockstep else 0.0) if traffic is not None else None
             b = time.perf_counter()
             refs = planner.update(t, states, tracks)
             c_ = time.perf_counter()
@@ -417,7 +440,12 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             for i in fresh:
                 out = cascades[i].step(states[i], refs[i], dt)
                 u, _ = controls_from_omega(out.omega, omega_max[i])
-                clients[i].send_controls(u, armed=True, lockstep=lockstep)
+                try:
+                    clients[i].send_controls(u, armed=True, lockstep=lockstep)
+                except LinkClosed:
+                    if grace is None or clients[i].time_usec < grace:
+                        raise
+                    # real time: the gateway ended while older frames were being answered
                 cmd = out.commands
                 logs[i].write(clients[i].time_usec, refs[i].position, out.attitude_ref.euler,
                               (cmd.U1, cmd.U2, cmd.U3, cmd.U4), out.omega, mode)  # fmt: skip
