@@ -9,7 +9,11 @@ HIL, vehicle i (gateway)      4560 + i + offset  (gateway listens)   TCP
 ground stations               14550 + offset  (GCS listens)          UDP
 vehicle i → ground stations   from 18570 + i + offset                UDP
 offboard API, vehicle i < 10  from 14580 + i + offset → 14540 + i    UDP
+obstacle traffic (team hears) 14560 + offset                         UDP
 ============================  =====================================  ==========
+
+The traffic port is the project's own addition: moving obstacles are vehicles whose autopilots
+broadcast ``GLOBAL_POSITION_INT`` there, and the team's controller listens.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ GCS_LOCAL_BASE = 18570
 OFFBOARD_LOCAL_BASE = 14580
 OFFBOARD_REMOTE_BASE = 14540
 OFFBOARD_PX4_COUNT = 10
+TRAFFIC_BASE = 14560
 
 
 def hil_port(instance: int, offset: int = 0) -> int:
@@ -51,9 +56,14 @@ def offboard_ports(instance: int, offset: int = 0, extra_base: int = 24540) -> t
     return extra_base + 40 + instance + offset, extra_base + instance + offset
 
 
+def traffic_port(offset: int = 0) -> int:
+    """UDP port where the team's controller hears the obstacles' position broadcasts."""
+    return TRAFFIC_BASE + offset
+
+
 def run_ports(n_vehicles: int, offset: int = 0) -> list[tuple[str, int]]:
     """Every (protocol, port) a run of ``n_vehicles`` binds or sends to."""
-    ports = [("udp", gcs_port(offset))]
+    ports = [("udp", gcs_port(offset)), ("udp", traffic_port(offset))]
     for i in range(n_vehicles):
         ports.append(("tcp", hil_port(i, offset)))
         ports.append(("udp", gcs_local_port(i, offset)))
