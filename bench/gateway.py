@@ -8,7 +8,12 @@ Prints (all measured here, now, on this machine):
 3. the share of the gateway's time in fmpy (plant step), in MAVLink encode/decode (sensor
    frames built, answers parsed) and in sockets (poll/recv/send), from a second, instrumented run;
 4. three vehicles: one gateway process serving all three vs one process per vehicle, the
-   autopilot of all three in one process (as the controller is), total steps/s.
+   autopilot of all three in one process (as the controller is), total steps/s;
+5. scenario 1 as the runner configures it (3 vehicles, one gateway process, lockstep), with
+   telemetry CSV and tlog on (as a real run has them) and off: an autopilot process gathers
+   the three frame sets, "computes" for a fixed time (busy wait, like the controller's
+   cascades), then sends the three answers; printed is its wait per team step (last answer
+   sent → all three next frame sets in), i.e. what the gateway costs the controller.
 
 Run: ``python bench/gateway.py [--steps N]``.
 """
@@ -23,6 +28,7 @@ import statistics
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 from quadcosim import hil
 from quadcosim.fmu.build import ensure_fmu
@@ -102,8 +108,12 @@ def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
                 s.sendall(hil.encode_hil_actuator_controls(encs[fd], unpack_time(f.payload)[0], controls))
 
 
-def _config(n_vehicles: int, steps: int, offset: int, first: int = 0):
+def _config(n_vehicles: int, steps: int, offset: int, first: int = 0, out: str | None = None):
     vehicles = [{"instance": first + i, "initial": {"position": [0.0, 3.0 * i, -5.0]}} for i in range(n_vehicles)]
+    if out is not None:
+        for v in vehicles:
+            v["telemetry"] = f"{out}/{v['instance']}.csv"
+            v["tlog"] = f"{out}/{v['instance']}.tlog"
     return config_from_mapping({"gateway": {"port_offset": offset, "end_time": steps * 0.004}, "vehicle": vehicles})
 
 
@@ -134,13 +144,14 @@ class _Timer:
         return timed
 
 
-def one_vehicle(fmu, steps: int, instrument: bool) -> tuple[float, dict[str, float]]:
-    """Steps/s of one vehicle in this process; with ``instrument``, time by category [s]."""
+def one_vehicle(fmu, steps: int, instrument: bool, out: str | None = None) -> tuple[float, dict[str, float]]:
+    """Steps/s of one vehicle in this process; with ``instrument``, time by category [s];
+    with ``out``, telemetry CSV and tlog written there."""
     from quadcosim.gateway import server as srv
     from quadcosim.gateway import vehicle as veh
 
     offset = free_offset(1)
-    cfg = _config(1, steps, offset)
+    cfg = _config(1, steps, offset, out=out)
     hover = (0.53 * 9.81 / (4 * 3.13e-5)) ** 0.5 / 600.0
     ap = mp.Process(target=_autopilot, args=([4560 + offset], [1], hover))
     timer = _Timer()
@@ -237,6 +248,104 @@ def three_vehicles(fmu, steps: int, one_process: bool) -> float:
     return 3 * steps / wall
 
 
+def _team_autopilot(ports: list[int], sysids: list[int], compute_s: float, omega_frac: float, result) -> None:
+    """Gather every vehicle's frame set, busy-wait ``compute_s``, answer all; report the waits."""
+    socks, parsers, encs = [], [], []
+    for port, sysid in zip(ports, sysids):
+        for _ in range(500):
+            try:
+                s = socket.create_connection(("127.0.0.1", port))
+                break
+            except OSError:
+                time.sleep(0.01)
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        socks.append(s)
+        parsers.append(hil.FrameParser(accept_sysid=sysid, accept_msgids=(hil.MSG_HIL_STATE_QUATERNION,)))
+        encs.append(hil.Encoder(sysid, hil.AUTOPILOT_COMPONENT_ID))
+    index = {s.fileno(): k for k, s in enumerate(socks)}
+    poller = select.poll()
+    for s in socks:
+        poller.register(s.fileno(), select.POLLIN)
+    unpack_time = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION].unpack_from
+    controls = [omega_frac] * 4
+    pc = time.perf_counter
+    waits, steps, sent_at = 0.0, 0, None
+    stamps: list[int | None] = [None] * len(socks)
+    alive = len(socks)
+    while alive:
+        for fd, _ in poller.poll(1000):
+            k = index[fd]
+            try:
+                data = socks[k].recv(65536)
+            except ConnectionResetError:
+                data = b""
+            if not data:
+                poller.unregister(fd)
+                alive -= 1
+                continue
+            for f in parsers[k].feed(data):
+                stamps[k] = unpack_time(f.payload)[0]
+        if alive and all(t is not None for t in stamps):
+            if sent_at is not None:
+                waits += pc() - sent_at
+                steps += 1
+            end = pc() + compute_s
+            while pc() < end:
+                pass
+            for k, s in enumerate(socks):
+                s.sendall(hil.encode_hil_actuator_controls(encs[k], stamps[k], controls))
+            stamps = [None] * len(socks)
+            sent_at = pc()
+    result.send((waits, steps))
+
+
+def _serve_in(cfg, fmu, folder: str, result) -> None:
+    """Serve in ``folder``; send back the process's CPU time [s] from ready to the end (files closed)."""
+    import os
+
+    from quadcosim.gateway.server import serve
+
+    os.chdir(folder)
+    ready = []
+    summary = serve(cfg, fmu, on_ready=lambda info: ready.append(time.process_time()))
+    result.send((time.process_time() - ready[0], summary["vehicles"][0]["counters"]["steps"]))
+
+
+def team_wait(fmu, steps: int, telemetry: bool, compute_us: float) -> tuple[float, float]:
+    """Scenario 1's gateway config (one process, 3 vehicles): the autopilot's wait per team step
+    [µs] and the gateway process's CPU time (user + system) per team step [µs]."""
+    import tempfile
+
+    from quadcosim.runner import gateway_configs
+    from quadcosim.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper_scenario1.toml")
+    offset = free_offset(len(sc.vehicles))
+    mapping = gateway_configs(sc, offset)[0]
+    g = mapping["gateway"]
+    g["end_time"] = steps * sc.dt
+    g.pop("ready_file", None)
+    g.pop("summary_file", None)
+    g["fmu"] = str(fmu)
+    for v in mapping["vehicle"]:
+        if not telemetry:
+            v.pop("telemetry", None)
+            v.pop("tlog", None)
+    cfg = config_from_mapping(mapping)
+    hover = (0.53 * 9.81 / (4 * 3.13e-5)) ** 0.5 / 600.0
+    with tempfile.TemporaryDirectory() as folder:
+        gw_mine, gw_theirs = mp.Pipe()
+        gw = mp.Process(target=_serve_in, args=(cfg, fmu, folder, gw_theirs))
+        gw.start()
+        mine, theirs = mp.Pipe()
+        ports = [v.port(offset) for v in cfg.vehicles]
+        _team_autopilot(ports, [v.sysid for v in cfg.vehicles], compute_us * 1e-6, hover, theirs)
+        waits, n = mine.recv()
+        cpu, gw_steps = gw_mine.recv()
+        gw.join()
+    return 1e6 * waits / max(1, n), 1e6 * cpu / max(1, gw_steps)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10000, help="lockstep steps per run (default 10000 = 40 s sim)")
@@ -254,6 +363,13 @@ def main(argv=None) -> int:
         f"{best * 0.004:.1f}x real time at 250 Hz; target 7,500; "
         f"{1e6 / best:.1f} µs per step vs {rtt:.1f} µs round-trip floor"
     )
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        rates_on = [one_vehicle(fmu, args.steps, False, out)[0] for _ in range(3)]
+    best_on = max(rates_on)
+    print(f"  the same with telemetry CSV and tlog on: {best_on:,.0f} steps/s (best of 3: {', '.join(f'{r:,.0f}' for r in rates_on)}); "
+          f"{1e6 / best_on:.1f} µs per step")
     _, shares = one_vehicle(fmu, args.steps, True)
     wall = shares.pop("total wall")
     print(f"where the gateway's time goes (instrumented run, {wall:.2f} s wall, {args.steps} steps; instrumentation adds overhead):")
@@ -266,6 +382,20 @@ def main(argv=None) -> int:
     many = three_vehicles(fmu, args.steps // 2, False)
     print(f"3 vehicles, one gateway process: {one:,.0f} steps/s total; one process per vehicle: {many:,.0f} steps/s total")
     print(f"faster: {'one process for all vehicles' if one >= many else 'one process per vehicle'}")
+    team_steps = min(args.steps, 5000)
+    print(f"scenario 1 gateway (runner's config: 3 vehicles, one process), autopilot gathering all frame sets, "
+          f"then answering all; its wait per team step, median of 3 runs of {team_steps} steps:")
+    for compute_us in (0.0, 400.0):
+        for telemetry in (True, False):
+            runs = [team_wait(fmu, team_steps, telemetry, compute_us) for _ in range(3)]
+            w = sorted(r[0] for r in runs)
+            cpu = sorted(r[1] for r in runs)
+            print(f"  autopilot compute {compute_us:3.0f} µs, telemetry CSV + tlog {'on ' if telemetry else 'off'}: "
+                  f"wait {w[1]:6.1f} µs per team step (runs: {', '.join(f'{x:.0f}' for x in w)}); "
+                  f"gateway CPU {cpu[1]:6.1f} µs per team step (runs: {', '.join(f'{x:.0f}' for x in cpu)})")
+    print(f"  (wait floor: one loopback round trip, {rtt:.1f} µs here, plus the gateway's work for 3 vehicles; "
+          "gateway CPU = user + system time of its process from ready to exit, files closed, over the team steps; "
+          "it includes the kernel's loopback work in send)")
     return 0
 
 

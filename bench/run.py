@@ -59,15 +59,21 @@ def _fly(sc, out: Path, **kwargs) -> dict:
     return t
 
 
-def _line(label: str, t: dict) -> str:
+def _per_step(t: dict) -> dict[str, float]:
+    """The controller's time per team step [µs] by part (wall clock), and its CPU time per step."""
     c = t.get("controller", {})
     steps = max(1, int(c.get("steps", 0) or 1))
-    wait = 1e6 * c.get("wait", 0.0) / steps
-    plan = 1e6 * c.get("planner", 0.0) / steps
-    casc = 1e6 * c.get("cascades", 0.0) / steps
+    parts = ("wall", "wait", "traffic", "planner", "cascades", "io", "cpu")
+    return {k: 1e6 * float(c.get(k, 0.0)) / steps for k in parts}
+
+
+def _line(label: str, t: dict) -> str:
+    p = _per_step(t)
     rss = sum(t.get("peak_rss_mb", {}).values())
     return (f"{label:<34} x{t['real_time_factor']:6.2f} real time  {t['wall_time_s']:6.2f} s wall for {t['sim_time_s']:g} s  "
-            f"per step {t['per_step_us']:7.0f} us (wait {wait:5.0f}, planner {plan:5.0f}, cascades {casc:5.0f})  "
+            f"per step {p['wall']:7.0f} us = wait {p['wait']:5.0f} + planner {p['planner']:5.0f} + cascades {p['cascades']:5.0f} "
+            f"+ I/O {p['io']:5.0f} (+ rest {p['wall'] - p['wait'] - p['planner'] - p['cascades'] - p['io'] - p['traffic']:4.0f}); "
+            f"controller CPU {p['cpu']:5.0f} us/step  "
             f"RSS {rss:6.1f} MB = {t['rss_mb_per_vehicle']:5.1f} MB/vehicle")  # fmt: skip
 
 
@@ -102,7 +108,9 @@ def main(argv: list[str] | None = None) -> int:
 
     tmp = Path(tempfile.mkdtemp(prefix="quadcosim-bench-"))
     print(f"# bench/run.py — {time.strftime('%Y-%m-%d %H:%M')} — machine: {sys.platform}, "
-          f"{__import__('os').cpu_count()} CPU(s); lockstep at dt = 4 ms (250 Hz)")  # fmt: skip
+          f"{__import__('os').cpu_count()} CPU(s), load average {__import__('os').getloadavg()[0]:.2f} at start "
+          f"(other processes' load slows every wall-clock figure; the controller's CPU time per step does not count it); "
+          f"lockstep at dt = 4 ms (250 Hz)")  # fmt: skip
     s1 = load_scenario(ROOT / "scenarios" / "paper_scenario1.toml")
     d1 = 20.0 if args.quick else s1.duration
     s1 = replace_in(s1, duration=d1)
@@ -138,20 +146,21 @@ def main(argv: list[str] | None = None) -> int:
         results["rotorpy_one_vehicle_wall_s"] = rp
 
     print("\n## what limits each figure")
-    c = results["scenario1_anfis"]["controller"]
-    steps = max(1, c["steps"])
-    print(f"- scenario 1: the controller process is the bottleneck: per step {1e6 * c['wall'] / steps:.0f} us, of which "
-          f"planner {1e6 * c['planner'] / steps:.0f} us and 3 cascades with their answers and logs {1e6 * c['cascades'] / steps:.0f} us "
-          f"(pure-Python control laws: ~35 us backstepping, ~60-100 us ANFIS cascade per vehicle); waiting for the gateway "
-          f"(3 FMU steps + MAVLink + one shared round trip) "
-          f"{1e6 * c['wait'] / steps:.0f} us. 25x real time needs <= 160 us per step for the whole loop.")  # fmt: skip
+    p = _per_step(results["scenario1_anfis"])
+    print(f"- scenario 1 (per team step, wall clock): waiting for the gateway {p['wait']:.0f} us (its 3 FMU steps and codec, "
+          f"the round trip, and reading + decoding the frames here), planner {p['planner']:.0f} us, 3 cascades "
+          f"{p['cascades']:.0f} us, answers + control CSV rows {p['io']:.0f} us (a send wakes the gateway, which on a busy "
+          f"2-core machine runs on this core, so the send's time includes the gateway's work for that vehicle); "
+          f"controller CPU {p['cpu']:.0f} us per step. 25x real time needs <= 160 us per step for the whole loop. "
+          f"`python bench/cascade.py` gives the cascade alone per vehicle.")  # fmt: skip
     big = results.get(f"team{sizes[-1]}_1gw")
     if big:
-        cb = big["controller"]
-        sb = max(1, cb["steps"])
-        print(f"- {sizes[-1]} vehicles: per step {1e6 * cb['wall'] / sb:.0f} us, i.e. "
-              f"{1e6 * cb['wall'] / sb / sizes[-1]:.0f} us per vehicle (cascade + codec in the controller, FMU + codec in the "
-              f"gateway, which run one after the other in lockstep); 1x real time needs <= {4000 / sizes[-1]:.0f} us per vehicle.")  # fmt: skip
+        pb = _per_step(big)
+        n = sizes[-1]
+        print(f"- {n} vehicles: per step {pb['wall']:.0f} us, i.e. {pb['wall'] / n:.0f} us per vehicle: wait {pb['wait'] / n:.0f}, "
+              f"cascade {pb['cascades'] / n:.0f}, I/O {pb['io'] / n:.0f}, planner {pb['planner'] / n:.0f} us per vehicle "
+              f"(controller CPU {pb['cpu'] / n:.0f} us per vehicle); 1x real time needs <= {4000 / n:.0f} us per vehicle "
+              f"for both processes, which in lockstep overlap only while one vehicle is stepped and the next computed.")  # fmt: skip
     print("- memory: each Python process costs ~25-50 MB (interpreter, numpy, fmpy); the FMU instance itself a few MB, "
           "so the per-vehicle figure falls with team size; one gateway process per vehicle costs ~50 MB each.")
     print("- gateway processes: one process for all vehicles is as fast or faster than several on 2 cores (the runner's default).")

@@ -50,15 +50,48 @@ def load_default_systems(data_dir: str | Path | None = None) -> tuple[FisFile, F
     return tuple(out)  # type: ignore[return-value]
 
 
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
 def wrap_pi(angle: float) -> float:
     """Angle wrapped to [−π, π) [rad]."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _compile(mf1: tuple, mf2: tuple, rows: tuple):
+    """A straight-line function (x1, x2) -> ŷ of one system, its parameters written in as constants.
+
+    It performs exactly the operations of :meth:`_Channel.__call__` in the same order (the
+    constants are the shortest round-trip ``repr`` of each float, so they are the same bits), so
+    its results are identical; it only drops the loops, tuple unpacking and list building,
+    which cost more than the arithmetic at 4 MFs per input.
+    """
+    lines = ["def channel(x1, x2):"]
+    for k, (mfs, x) in enumerate(((mf1, "x1"), (mf2, "x2"))):
+        names = []
+        for j, (c, ia, b) in enumerate(mfs):
+            lines.append(f"    t = ({x} - ({c!r})) * ({ia!r})")
+            lines.append(f"    m{k}_{j} = 1.0 / (1.0 + (t * t) ** ({b!r}))")
+            names.append(f"m{k}_{j}")
+        lines.append(f"    s{k} = 0.0 + " + " + ".join(names))
+    terms = []
+    for i, row in enumerate(rows):
+        acc = " + ".join(f"m1_{j} * (({p!r}) * x1 + ({q!r}) * x2 + ({r!r}))" for j, (p, q, r) in enumerate(row))
+        lines.append(f"    a{i} = 0.0 + {acc}")
+        terms.append(f"m0_{i} * a{i}")
+    lines.append("    num = 0.0 + " + " + ".join(terms))
+    lines.append("    den = s0 * s1")
+    lines.append("    return num / den if den > 0.0 else nan")
+    scope = {"nan": math.nan}
+    exec(compile("\n".join(lines), "<anfis channel>", "exec"), scope)  # noqa: S102 (our own numbers)
+    return scope["channel"]
+
+
 class _Channel:
     """Scalar evaluator of one two-input grid ANFIS (parameters unpacked into plain floats)."""
 
-    __slots__ = ("mf1", "mf2", "rows")
+    __slots__ = ("mf1", "mf2", "rows", "fast")
 
     def __init__(self, model: AnfisModel) -> None:
         p = model.premise
@@ -67,6 +100,7 @@ class _Channel:
         self.mf2 = tuple((float(p[1, j, 2]), 1.0 / float(p[1, j, 0]), float(p[1, j, 1])) for j in range(n))
         c = model.consequent
         self.rows = tuple(tuple(tuple(float(v) for v in c[i * n + j]) for j in range(n)) for i in range(n))
+        self.fast = _compile(self.mf1, self.mf2, self.rows)
 
     def __call__(self, x1: float, x2: float) -> float:
         # Grid partition: Σ_k w_k = (Σ μ1)(Σ μ2), so the normalisation is one division.
@@ -133,6 +167,7 @@ class AnfisAttitudeController:
                 raise ValueError(f"systems[{ch}] must be a FisFile or AnfisModel, got {type(m).__name__}")
         self.systems = tuple(systems)
         self._roll, self._pitch, self._yaw = (_Channel(m) for m in models)
+        self._roll_fast, self._pitch_fast, self._yaw_fast = self._roll.fast, self._pitch.fast, self._yaw.fast
         pm = self.params
         self.limits = (pm.b * pm.omega_max**2, pm.b * pm.omega_max**2, 2.0 * pm.d * pm.omega_max**2)
         self.clamped = 0
@@ -143,7 +178,7 @@ class AnfisAttitudeController:
 
     def evaluate(self, e_roll: float, de_roll: float, e_pitch: float, de_pitch: float, e_yaw: float, de_yaw: float):
         """Raw outputs (U2 [N], U3 [N], U4 [N·m]) of the three systems for given errors (no checks, no clamp)."""
-        return self._roll(e_roll, de_roll), self._pitch(e_pitch, de_pitch), self._yaw(e_yaw, de_yaw)
+        return self._roll_fast(e_roll, de_roll), self._pitch_fast(e_pitch, de_pitch), self._yaw_fast(e_yaw, de_yaw)
 
     def __call__(self, state: VehicleState, ref: AttitudeReference, dt: float) -> tuple[float, float, float]:
         """Return (U2 [N], U3 [N], U4 [N·m]) for this control step; ``dt`` [s] is checked, unused."""
@@ -157,17 +192,35 @@ class AnfisAttitudeController:
             state.check_finite()
         if not math.isfinite(phi_d + theta_d + psi_d + dphi_d + dtheta_d + dpsi_d):
             raise ValueError(f"AttitudeReference is not finite: euler={ref.euler!r}, euler_rates={ref.euler_rates!r}")
+        return self.law(phi, theta, psi, p, q, r, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d)
+
+    def law(
+        self,
+        phi: float, theta: float, psi: float,
+        p: float, q: float, r: float,
+        phi_d: float, theta_d: float, psi_d: float,
+        dphi_d: float, dtheta_d: float, dpsi_d: float,
+    ) -> tuple[float, float, float]:  # fmt: skip
+        """The law on plain floats (rad, rad/s): (U2 [N], U3 [N], U4 [N·m]), clamped to the limits.
+
+        The inputs must be finite (not checked). Raises ValueError if a system's output is not
+        finite (a degenerate system).
+        """
         sphi, cphi = math.sin(phi), math.cos(phi)
         ctheta = math.cos(theta)
         tq = q * sphi + r * cphi
-        dphi = p + tq * math.tan(theta)
-        dtheta = q * cphi - r * sphi
-        dpsi = tq / ctheta
-        out = self.evaluate(
-            phi - phi_d, dphi - dphi_d, theta - theta_d, dtheta - dtheta_d, wrap_pi(psi - psi_d), dpsi - dpsi_d
-        )
+        u2 = self._roll_fast(phi - phi_d, p + tq * math.tan(theta) - dphi_d)
+        u3 = self._pitch_fast(theta - theta_d, q * cphi - r * sphi - dtheta_d)
+        u4 = self._yaw_fast((psi - psi_d + _PI) % _TWO_PI - _PI, tq / ctheta - dpsi_d)
+        l2, l3, l4 = self.limits
+        if not (-l2 <= u2 <= l2 and -l3 <= u3 <= l3 and -l4 <= u4 <= l4):
+            u2, u3, u4 = self._limit(u2, u3, u4)
+        return u2, u3, u4
+
+    def _limit(self, u2: float, u3: float, u4: float) -> tuple[float, float, float]:
+        """Refuse non-finite outputs (naming the channel) and clamp the others to the limits."""
         result = []
-        for ch, u, lim in zip(CHANNELS, out, self.limits):
+        for ch, u, lim in zip(CHANNELS, (u2, u3, u4), self.limits):
             if not math.isfinite(u):
                 raise ValueError(f"ANFIS {ch} output is not finite ({u!r}) for this state; the system is degenerate")
             if u > lim or u < -lim:

@@ -49,6 +49,8 @@ HEARTBEAT_PERIOD_USEC = 1_000_000
 
 _U64 = struct.Struct("<Q")
 _STATE = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION]
+_ACTUATORS = hil.LAYOUTS[hil.MSG_HIL_ACTUATOR_CONTROLS]
+_TWELVE_ZEROS = (0.0,) * 12
 
 
 def state_from_payload(payload: bytes, home: Home) -> VehicleState:
@@ -349,6 +351,49 @@ class HilClient:
         self._answered_usec = t_us
         self._pending_repeat = False
         self.counters["answers"] += 1
+        self._send(frame)
+
+    def send_rotor_speeds(
+        self, w1: float, w2: float, w3: float, w4: float, omega_max: float, armed: bool = True, lockstep: bool = True
+    ) -> None:
+        """Answer the current frame set with rotor speed commands Ω1…Ω4 [rad/s].
+
+        The same bytes as ``send_controls(controls_from_omega((w1, w2, w3, w4), omega_max)[0], …)``
+        (normalised by ``omega_max`` [rad/s] > 0, clipped to [0, 1], non-finite values refused),
+        in one ``send``; this is the team's hot path.
+        """
+        if omega_max > 0.0:
+            u1, u2, u3, u4 = w1 / omega_max, w2 / omega_max, w3 / omega_max, w4 / omega_max
+            ok = 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0 and 0.0 <= u4 <= 1.0
+        else:
+            ok = False
+        if not ok:
+            # out of range or not finite: the checked path (clips, refuses, counts, warns)
+            u, _ = controls_from_omega((w1, w2, w3, w4), omega_max)
+            self.send_controls(u, armed=armed, lockstep=lockstep)
+            return
+        self._good[:] = (u1, u2, u3, u4)
+        t_us = self.time_usec
+        mode = hil.MODE_FLAG_HIL_ENABLED | (hil.MODE_FLAG_SAFETY_ARMED if armed else 0)
+        payload = _ACTUATORS.pack(t_us, hil.FLAG_LOCKSTEP if lockstep else 0, u1, u2, u3, u4, *_TWELVE_ZEROS, mode)
+        frame = self.encoder.frame(hil.MSG_HIL_ACTUATOR_CONTROLS, payload)
+        if t_us >= self._hb_next:
+            self._hb_next = (t_us // HEARTBEAT_PERIOD_USEC + 1) * HEARTBEAT_PERIOD_USEC
+            frame += hil.encode_heartbeat(self.encoder, hil.autopilot_heartbeat(armed))
+            self.counters["heartbeats_sent"] += 1
+        self._last_answer = frame
+        self._answered_usec = t_us
+        self._pending_repeat = False
+        self.counters["answers"] += 1
+        sock = self.sock
+        if sock is not None:
+            try:
+                n = sock.send(frame)
+            except OSError:
+                n = 0  # full buffer or a broken link: _send waits or reports it with its reason
+            if n == len(frame):
+                return
+            frame = frame[n:]
         self._send(frame)
 
     def _send(self, data: bytes) -> None:

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .backstepping import shape_problem
-from .mixer import MixerOutput, mix
+from .attitude import BacksteppingAttitude
+from .mixer import MixerOutput, mix, mix_plus_values
 from .params import NominalParams
 from .position import PositionController
 from .types import AttitudeController, AttitudeReference, Commands, PositionReference, VehicleState
@@ -40,6 +41,17 @@ class CascadeOutput:
     attitude_ref: AttitudeReference
     omega: np.ndarray
     mixer: MixerOutput
+
+
+#: inner loops whose ``law(φ, θ, ψ, p, q, r, φ_d, θ_d, ψ_d, φ̇_d, θ̇_d, ψ̇_d)`` gives exactly what
+#: their ``__call__`` gives for finite inputs (ANFIS joins when it is importable)
+_FLOAT_LAWS: set[type] = {BacksteppingAttitude}
+try:
+    from .anfis_controller import AnfisAttitudeController
+
+    _FLOAT_LAWS.add(AnfisAttitudeController)
+except ImportError:  # pragma: no cover (the ANFIS part is optional)
+    pass
 
 
 class Cascade:
@@ -82,6 +94,9 @@ class Cascade:
         self.attitude = attitude
         self.outer_divisor = outer_divisor
         self._feeds_omega_r = hasattr(attitude, "omega_r")
+        # Loops that offer their law on plain floats (same results, no objects) are called so.
+        self._outer_law = position.law if type(position) is PositionController else None
+        self._inner_law = getattr(attitude, "law", None) if type(attitude) in _FLOAT_LAWS else None
         self.reset()
 
     def reset(self) -> None:
@@ -89,8 +104,9 @@ class Cascade:
         self.position.reset()
         self.attitude.reset()
         self._count = 0
-        self._u1 = 0.0
         self._att_ref: AttitudeReference | None = None
+        #: the outer loop's held output: (U1, φ_d, θ_d, ψ_d, φ̇_d, θ̇_d, ψ̇_d)
+        self._held: tuple[float, float, float, float, float, float, float] | None = None
 
     def step(self, state: VehicleState, ref: PositionReference, dt: float) -> CascadeOutput:
         """One control step of length dt [s]: returns the commands (see :class:`CascadeOutput`).
@@ -100,28 +116,91 @@ class Cascade:
         ValueError
             If the state or reference is not finite (names the field) or dt is not > 0.
         """
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be a finite time step > 0 [s], got {dt!r}")
-        try:
-            finite = math.isfinite(
-                sum(state.position.tolist()) + sum(state.velocity.tolist())
-                + sum(state.euler.tolist()) + sum(state.rates.tolist()) + state.t
-            )
-        except (TypeError, AttributeError):
-            raise ValueError(shape_problem(state=state)) from None
-        if not finite:
-            state.check_finite()
-        if self._count % self.outer_divisor == 0 or self._att_ref is None:
-            self._u1, self._att_ref = self.position(state, ref, dt * self.outer_divisor)
-        self._count += 1
-        att_ref = self._att_ref
-        u2, u3, u4 = self.attitude(state, att_ref, dt)
-        u1 = self._u1
+        u1, u2, u3, u4 = self._controls(state, ref, dt)
         out = mix(u1, u2, u3, u4, self.params)
         if self._feeds_omega_r:
             w = out.omega
             self.attitude.omega_r = float(w[1] + w[3] - w[0] - w[2])  # type: ignore[attr-defined]
-        return CascadeOutput(Commands(u1, float(u2), float(u3), float(u4)), att_ref, out.omega, out)
+        att_ref = self._att_ref
+        if att_ref is None:
+            _u1, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d = self._held  # type: ignore[misc]
+            att_ref = self._att_ref = AttitudeReference(np.array((phi_d, theta_d, psi_d)), np.array((dphi_d, dtheta_d, dpsi_d)))
+        return CascadeOutput(Commands(u1, u2, u3, u4), att_ref, out.omega, out)
+
+    def step_values(self, state: VehicleState, ref: PositionReference, dt: float) -> tuple[float, ...]:
+        """:meth:`step` on plain floats, for the team's hot path: the same numbers, no output objects.
+
+        Returns
+        -------
+        tuple of 11 float
+            (φ_d, θ_d, ψ_d [rad], U1, U2, U3 [N], U4 [N·m], Ω1, Ω2, Ω3, Ω4 [rad/s]) (the order
+            of the control CSV's columns), equal to :meth:`step`'s ``attitude_ref.euler``,
+            ``commands`` and ``omega``.
+
+        Raises
+        ------
+        ValueError
+            As :meth:`step`.
+        """
+        u1, u2, u3, u4 = self._controls(state, ref, dt)
+        if not math.isfinite(u2 + u3 + u4):
+            mix(u1, u2, u3, u4, self.params)  # raises, naming the control
+        w1, w2, w3, w4, *_clips = mix_plus_values(u1, u2, u3, u4, self.params)
+        if self._feeds_omega_r:
+            self.attitude.omega_r = w2 + w4 - w1 - w3  # type: ignore[attr-defined]
+        held = self._held
+        return held[1], held[2], held[3], u1, u2, u3, u4, w1, w2, w3, w4  # type: ignore[index]
+
+    def _controls(self, state: VehicleState, ref: PositionReference, dt: float) -> tuple[float, float, float, float]:
+        """Outer loop (or its hold) and inner loop: (U1, U2, U3 [N], U4 [N·m])."""
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a finite time step > 0 [s], got {dt!r}")
+        try:
+            x, y, z = state.position.tolist()
+            vx, vy, vz = state.velocity.tolist()
+            phi, theta, psi = state.euler.tolist()
+            p, q, r = state.rates.tolist()
+            finite = math.isfinite(x + y + z + vx + vy + vz + phi + theta + psi + p + q + r + state.t)
+        except (TypeError, AttributeError, ValueError):
+            raise ValueError(shape_problem(state=state)) from None
+        if not finite:
+            state.check_finite()
+        if self._count % self.outer_divisor == 0 or self._held is None:
+            self._outer(state, ref, x, y, z, vx, vy, vz, phi, theta, dt * self.outer_divisor)
+        self._count += 1
+        u1, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d = self._held  # type: ignore[misc]
+        law = self._inner_law
+        if law is not None:
+            u2, u3, u4 = law(phi, theta, psi, p, q, r, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d)
+            return u1, u2, u3, u4
+        att_ref = self._att_ref
+        if att_ref is None:
+            att_ref = self._att_ref = AttitudeReference(np.array((phi_d, theta_d, psi_d)), np.array((dphi_d, dtheta_d, dpsi_d)))
+        u2, u3, u4 = self.attitude(state, att_ref, dt)
+        return u1, float(u2), float(u3), float(u4)
+
+    def _outer(self, state, ref, x, y, z, vx, vy, vz, phi, theta, dt) -> None:
+        """Run the outer loop on the state's floats and hold its output (with the loop's checks)."""
+        pos = self.position
+        try:
+            xd, yd, zd = ref.position.tolist()
+            vxd, vyd, vzd = ref.velocity.tolist()
+            axd, ayd, azd = ref.acceleration.tolist()
+            psi_d, dpsi_d = float(ref.yaw), float(ref.yaw_rate)
+            ref_ok = math.isfinite(xd + yd + zd + vxd + vyd + vzd + axd + ayd + azd + psi_d + dpsi_d)
+        except (ValueError, TypeError, AttributeError):
+            ref_ok = False
+        if ref_ok and self._outer_law is not None and math.isfinite(dt) and dt > 0.0:
+            u1, phi_d, theta_d = self._outer_law(
+                x, y, z, vx, vy, vz, phi, theta, xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psi_d, dt
+            )
+            self._held = (u1, phi_d, theta_d, psi_d, 0.0, 0.0, dpsi_d)
+            self._att_ref = None
+            return
+        # the checked path (it names what is wrong), or an outer loop of another kind
+        u1, att = pos(state, ref, dt)
+        self._held = (float(u1), *att.euler.tolist(), *att.euler_rates.tolist())
+        self._att_ref = att
 
 
 def make_cascade(

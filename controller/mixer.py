@@ -162,6 +162,43 @@ def _mix(u1: float, u2: float, u3: float, u4: float, params: NominalParams, layo
     )
 
 
+def mix_plus_values(
+    u1: float, u2: float, u3: float, u4: float, params: NominalParams
+) -> tuple[float, float, float, float, bool, bool, bool, bool]:
+    """:func:`mix` on plain floats: (Ω1…Ω4 [rad/s], thrust, roll, pitch, yaw clipped).
+
+    The same operations in the same order as :func:`mix`, so the same bits, without its output
+    objects; the rare case where roll and pitch must be scaled is left to :func:`mix`. The
+    controls must be finite (not checked).
+    """
+    b, d = params.b, params.d
+    w_max = params.omega_max * params.omega_max
+    s_req, r_req, p_req, y_req = u1 / b, u2 / b, u3 / b, u4 / d
+    top = 4.0 * w_max
+    s = 0.0 if s_req < 0.0 else top if s_req > top else s_req
+    q = 0.25 * s
+    c1, c2, c3, c4 = q + 0.5 * p_req, q + -0.5 * r_req, q + -0.5 * p_req, q + 0.5 * r_req
+    # yaw signs (−1, +1, −1, +1): bounds 4(c − W) ≤ Y ≤ 4c and −4c ≤ Y ≤ 4(W − c)
+    y_low = max(4.0 * (c1 - w_max), -4.0 * c2, 4.0 * (c3 - w_max), -4.0 * c4)
+    y_high = min(4.0 * c1, 4.0 * (w_max - c2), 4.0 * c3, 4.0 * (w_max - c4))
+    if y_low > y_high:
+        out = _mix(u1, u2, u3, u4, params, "plus")
+        w1, w2, w3, w4 = out.omega.tolist()
+        return w1, w2, w3, w4, out.thrust_clipped, out.roll_clipped, out.pitch_clipped, out.yaw_clipped
+    y = y_low if y_req < y_low else y_high if y_req > y_high else y_req
+    qy = 0.25 * y
+    ny = 0.25 * -1.0 * y
+    v1, v2, v3, v4 = c1 + ny, c2 + qy, c3 + ny, c4 + qy
+    sqrt = math.sqrt
+    return (
+        sqrt(0.0 if v1 < 0.0 else w_max if v1 > w_max else v1),
+        sqrt(0.0 if v2 < 0.0 else w_max if v2 > w_max else v2),
+        sqrt(0.0 if v3 < 0.0 else w_max if v3 > w_max else v3),
+        sqrt(0.0 if v4 < 0.0 else w_max if v4 > w_max else v4),
+        s != s_req, False, False, y != y_req,
+    )
+
+
 def mix(u1: float, u2: float, u3: float, u4: float, params: NominalParams) -> MixerOutput:
     """Rotor speeds of the plus layout for the controls U1, U2, U3 [N] and U4 [N·m] (see module docstring).
 

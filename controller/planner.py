@@ -18,8 +18,22 @@ Modes (``TeamPlanner.mode``):
 ``resume``
     Every follower has passed the detour: the team blends back into its cruise shape.
 
-Moving obstacles are handled in any mode by a lateral offset of the whole team (see
+``commanded``
+    A ground station flies the leader (:meth:`TeamPlanner.set_leader_target`): the leader's
+    reference goes to the commanded target at limited speed and acceleration, the path waits
+    at the arc length where it was left, the followers keep their slots about the leader
+    (rigid offsets; single file becomes a row behind the leader's heading at take-over) and
+    the planner avoids no obstacle (the pilot does). :meth:`TeamPlanner.resume_path` flies
+    the leader back to where the path was left and the path goes on from there.
+
+Moving obstacles are handled in the path modes by a lateral offset of the whole team (see
 :func:`.avoidance.evasion_offset`); ``TeamPlanner.evading`` tells whether one is active.
+
+Command interface (what the ground-station layer calls; nothing else changes the planner, so
+a run without commands is exactly the scenario's): :meth:`set_leader_target`,
+:meth:`hold`, :meth:`resume_path`, :meth:`set_formation`, :meth:`set_armed` (read by the
+process: a disarmed vehicle's rotors are stopped), and the limits ``command_speed``,
+``command_climb``, ``command_descent`` [m/s] and ``command_accel`` [m/s²] of a commanded leader.
 
 Yaw references are each vehicle's start yaw (the paper holds ψ constant).
 """
@@ -44,12 +58,13 @@ from .avoidance import (
     evasion_offset,
 )
 from .formation import Blend, Heading, RefFn, line_lags, rigid_slot, smoothstep5, trail_slot, transition_time
+from .formation import hold as hold_point
 from .path import Line, PathReference, SpeedProfile, leader_path, right_normal
 from .types import PositionReference, VehicleState
 
 log = logging.getLogger(__name__)
 
-MODES = ("formation", "line", "bypass", "resume")
+MODES = ("formation", "line", "bypass", "resume", "commanded")
 
 
 @dataclass(frozen=True)
@@ -66,6 +81,16 @@ CONFLICT_CHECK_PERIOD = 0.1
 
 #: Fraction of its cruise speed the leader flies at while the team re-forms after a bypass.
 RESUME_SPEED_FACTOR = 0.5
+
+#: Gain [1/s] of a commanded leader's approach to its target (velocity = gain · distance, limited).
+COMMAND_GAIN = 1.0
+#: A commanded leader is back on its path inside this distance [m] and below this speed [m/s].
+REJOIN_DISTANCE, REJOIN_SPEED = 0.3, 0.3
+#: Duration of the blend of a rejoining leader onto its path [s].
+REJOIN_BLEND = 2.0
+
+ZERO3 = np.zeros(3)
+ZERO3.flags.writeable = False
 
 
 @dataclass
@@ -126,6 +151,20 @@ class TeamPlanner:
         self._next_conflict_check = -math.inf
         self._t_prev: float | None = None
         self._yaw = [float(v.yaw) for v in self.team]
+        #: per team vehicle: motors armed (the process stops a disarmed vehicle's rotors)
+        self.armed = [True] * len(self.team)
+        self.commanded = False
+        self.command_speed = float(min(self._cruise_speed, self.limit)) if self._cruise_speed > 0 else self.limit
+        self.command_climb = min(1.0, self.limit)
+        self.command_descent = min(0.7, self.limit)
+        self.command_accel = 1.0
+        self._cmd: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._cmd_t = 0.0
+        self._cmd_target = np.zeros(3)
+        self._s_left = 0.0
+        self._rejoining = False
+        self._last_leader: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._leader_blend: Blend | None = None  # from a commanded leader's last point onto its path
 
         z_form = -self.form.altitude
         self._z_start = [float(v.position[2]) for v in self.team]
@@ -152,6 +191,20 @@ class TeamPlanner:
     # ---- reference functions ------------------------------------------------------------
 
     def _leader_fn(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._cmd is not None:
+            # commanded: the state of this step, extrapolated at constant velocity for the
+            # look-ahead of blends (the pilot's future is unknown)
+            p, v, a = self._cmd
+            dt = t - self._cmd_t
+            if abs(dt) < 1e-12:
+                return p, v, a
+            return p + v * dt, v, ZERO3
+        if self._leader_blend is not None:
+            return self._leader_blend(t)
+        s = self.path(t)
+        return s.position, s.velocity, s.acceleration
+
+    def _path_fn(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.path(t)
         return s.position, s.velocity, s.acceleration
 
@@ -168,7 +221,16 @@ class TeamPlanner:
         return lambda t: trail_slot(self.path, t, self._lags[k])
 
     def _cruise_fn(self, k: int) -> RefFn:
+        if self._cmd is not None:
+            return self._commanded_fn(k)
         return self._trail_fn(k) if self._cruise_line else self._rigid_fn(k)
+
+    def _commanded_fn(self, k: int) -> RefFn:
+        """Slot of follower k about a commanded leader: its offset, or a row behind in line."""
+        if self._cruise_line:
+            offset = np.array([-self._lags[k], 0.0, 0.0])
+            return lambda t: rigid_slot(self._leader_fn(t), offset, "leader_heading", self._heading)
+        return self._rigid_fn(k)
 
     def _transition_all(self, t: float, targets: list[RefFn], t_min: float) -> float:
         """Blend every follower from its current function to its target; common duration [s]."""
@@ -205,6 +267,150 @@ class TeamPlanner:
     def lateral_offset(self) -> float:
         """The team's current evasion offset along the leader path's right normal [m]."""
         return self._offset.w
+
+    # ---- commands (ground stations) -----------------------------------------------------------
+
+    def set_armed(self, armed: bool, index: int | None = None) -> None:
+        """Arm or disarm vehicle ``index`` (scenario order), or every vehicle when None."""
+        for i in range(len(self.team)) if index is None else (index,):
+            self.armed[i] = bool(armed)
+
+    def set_leader_target(self, t: float, position: Sequence[float], yaw: float | None = None) -> None:
+        """Fly the leader to ``position`` (NED [m]); takes the leader off its path at time ``t`` [s].
+
+        The reference approaches the target at ``COMMAND_GAIN`` · distance, limited to
+        ``command_speed`` horizontally, ``command_climb`` / ``command_descent`` vertically and
+        ``command_accel``; ``yaw`` [rad] replaces the leader's yaw reference when given.
+
+        Raises
+        ------
+        ValueError
+            If the position is not three finite numbers.
+        """
+        target = np.asarray(position, dtype=float).reshape(3)
+        if not np.all(np.isfinite(target)):
+            raise ValueError(f"leader target must be finite NED [m], got {target!r}")
+        if self._cmd is None:
+            self._take_over(t)
+        self._rejoining = False
+        self._cmd_target = target.copy()
+        if yaw is not None and math.isfinite(yaw):
+            self._yaw[self.leader] = float(yaw)
+
+    def hold(self, t: float) -> None:
+        """Hold the leader where its reference is now (takes it off its path); followers keep their slots."""
+        p = self._cmd[0] if self._cmd is not None else (self._last_leader or self._leader_fn(t))[0]
+        self.set_leader_target(t, p)
+
+    def resume_path(self, t: float) -> bool:
+        """Fly a commanded leader back to where it left its path; the path goes on from there.
+
+        Returns False if the leader is not commanded (it is on its path already).
+        """
+        if self._cmd is None:
+            return False
+        self._cmd_target = self.path.at_arc(self._s_left).position.copy()
+        self._rejoining = True
+        self._event(t, "rejoin", f"leader flies back to its path at s = {self._s_left:.1f} m")
+        return True
+
+    @property
+    def shape(self) -> str:
+        """The cruise shape now: ``triangle`` (rigid offsets) or ``line``."""
+        return "line" if self._cruise_line else "triangle"
+
+    @property
+    def spacing(self) -> float:
+        """Formation spacing [m]: single-file distance in line, largest slot distance otherwise."""
+        if self._cruise_line:
+            return float(self.form.line_spacing if not self._lags else self._lags[0])
+        return max((float(np.linalg.norm(o[:2])) for o in self._offsets), default=0.0)
+
+    def set_formation(self, t: float, shape: str | None = None, spacing: float | None = None) -> str | None:
+        """Change the cruise shape (``triangle`` | ``line``) and/or the spacing [m] at time ``t`` [s].
+
+        Followers blend into the new slots within the velocity limit. A triangle's custom
+        offsets are scaled to the new spacing (their largest distance); a triangle chosen
+        from a line uses :func:`.formation.triangle_offsets`.
+
+        Returns None when done, else the reason it is refused (while avoiding an obstacle, or
+        a bad value).
+        """
+        if shape is not None and shape not in ("triangle", "line"):
+            return f"formation shape {shape!r} unknown: triangle or line"
+        if spacing is not None and not (math.isfinite(spacing) and spacing > 0):
+            return f"formation spacing {spacing!r} m must be > 0"
+        if self.mode in ("line", "bypass", "resume"):
+            return f"formation change refused: the team is avoiding an obstacle ({self.mode})"
+        if not self.followers:
+            return "formation change refused: the team has no follower"
+        line = self._cruise_line if shape is None else shape == "line"
+        new_spacing = self.spacing if spacing is None else float(spacing)
+        if line:
+            self._lags = line_lags(len(self.followers), new_spacing)
+        elif self._offsets and not self._cruise_line:
+            scale = new_spacing / max(self.spacing, 1e-9)
+            self._offsets = [o * scale for o in self._offsets]
+        else:
+            from .formation import triangle_offsets
+
+            self._offsets = [np.array([o[0], o[1], 0.0]) / math.sqrt(2.0)
+                             for o in triangle_offsets(len(self.followers), new_spacing)]
+        self._cruise_line = line
+        T = self._transition_all(t, [self._cruise_fn(k) for k in range(len(self.followers))],
+                                 self.form.transition_time)
+        self._event(t, "formation_changed", f"{self.shape}, spacing {new_spacing:g} m, over {T:.1f} s")
+        return None
+
+    def _take_over(self, t: float) -> None:
+        last = self._last_leader or self._leader_fn(t)
+        self._s_left = float(self.path.profile(t)[0])
+        self._cmd = (np.array(last[0], dtype=float), np.array(last[1], dtype=float), np.array(last[2], dtype=float))
+        self._cmd_t = t
+        self._bypass = None
+        self._target_offset = 0.0
+        self._offset = OffsetFilter(self.avoid.offset_rate)
+        self.commanded = True
+        self.mode = "commanded"
+        if self.followers:
+            self._transition_all(t, [self._cruise_fn(k) for k in range(len(self.followers))], 2.0)
+        self._event(t, "commanded", f"a ground station flies the leader (path left at s = {self._s_left:.1f} m)")
+
+    def _step_commanded(self, t: float) -> None:
+        p, v, _ = self._cmd
+        dt = t - self._cmd_t
+        self._cmd_t = t
+        if dt <= 0.0:
+            return
+        v_des = COMMAND_GAIN * (self._cmd_target - p)
+        h = math.hypot(v_des[0], v_des[1])
+        if h > self.command_speed:
+            v_des[:2] *= self.command_speed / h
+        v_des[2] = min(max(v_des[2], -self.command_climb), self.command_descent)
+        dv = v_des - v
+        n = float(np.linalg.norm(dv))
+        if n > self.command_accel * dt:
+            dv *= self.command_accel * dt / n
+        v = v + dv
+        p = p + v * dt
+        self._cmd = (p, v, dv / dt)
+        if self._rejoining and np.linalg.norm(p - self._cmd_target) < REJOIN_DISTANCE \
+                and np.linalg.norm(v) < REJOIN_SPEED:
+            self._rejoin(t)
+
+    def _rejoin(self, t: float) -> None:
+        prof = self.path.profile
+        self.path = PathReference(self.path.geometry, SpeedProfile(t, self._s_left, 0.0, self._cruise_speed,
+                                                                   prof.accel, prof.s_end), self.path.altitude)
+        # the last few centimetres onto the path as a smooth blend, not a step
+        self._leader_blend = Blend(hold_point(self._cmd[0]), self._path_fn, t, REJOIN_BLEND)
+        self._cmd = None
+        self._rejoining = False
+        self.commanded = False
+        self.mode = "formation"
+        if self.followers:
+            self._transition_all(t, [self._cruise_fn(k) for k in range(len(self.followers))], 2.0)
+        self._event(t, "formation", f"leader back on its path at s = {self._s_left:.1f} m")
 
     # ---- stationary obstacles ---------------------------------------------------------------
 
@@ -456,16 +662,24 @@ class TeamPlanner:
         if leader_pos.shape != (3,) or not np.all(np.isfinite(leader_pos)):
             leader_pos = self.path(t).position  # sense with the reference when the state is bad
         self._ingest(obstacle_tracks)
-        self._check_stationary(t, leader_pos)
-        self._advance_modes(t)
-        self._update_heading(t, dt)
+        commanded = self._cmd is not None
+        if self._leader_blend is not None and t >= self._leader_blend.t_end:
+            self._leader_blend = None
+        if commanded:
+            self._step_commanded(t)
+        else:
+            self._check_stationary(t, leader_pos)
+            self._advance_modes(t)
+            self._update_heading(t, dt)
 
         refs: list[list[np.ndarray]] = [None] * len(self.team)  # type: ignore[list-item]
         refs[self.leader] = list(self._leader_fn(t))
         for i in self.followers:
             refs[i] = list(self._fn[i](t))
-        self._climb(t, refs)
-        self._evasion(t, dt, refs)
+        if not commanded:
+            self._climb(t, refs)
+            self._evasion(t, dt, refs)
+            self._last_leader = (refs[self.leader][0], refs[self.leader][1], refs[self.leader][2])
         return [
             PositionReference(position=np.array(r[0]), velocity=np.array(r[1]), acceleration=np.array(r[2]),
                               yaw=self._yaw[i], yaw_rate=0.0)

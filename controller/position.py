@@ -140,14 +140,33 @@ class PositionController:
                 f"thrust_max {self.thrust_max:.3g} N (thrust_max_fraction × 4·b·omega_max²) cannot hover "
                 f"m·g = {hover:.3g} N: raise omega_max or thrust_max_fraction"
             )
-        self._sin_tilt = math.sin(self.gains.tilt_max)
-        self._cos_tilt = math.cos(self.gains.tilt_max)
         self.reset()
+
+    @property
+    def gains(self) -> PositionGains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: PositionGains) -> None:
+        # The per-axis constants of the law, unpacked once into plain floats (hot path).
+        self._gains = gains
+        self._sin_tilt = math.sin(gains.tilt_max)
+        self._cos_tilt = math.cos(gains.tilt_max)
+        self._consts = tuple(
+            (ax.k1, ax.k2, ax.c1, ax.c2, *ax.coefficients, float(v_max))
+            for ax, v_max in zip((gains.xy, gains.xy, gains.z), gains.v_max)
+        )
 
     def reset(self) -> None:
         """Zero the integrators and the saturation flags."""
         self.integral = [0.0, 0.0, 0.0]
-        self.saturated = {"velocity": [False, False, False], "thrust": False, "tilt": False}
+        self._sat = (False, False, False, False, False)
+
+    @property
+    def saturated(self) -> dict:
+        """Which limits were active at the last call: ``velocity`` (3 bools), ``thrust``, ``tilt``."""
+        sx, sy, sz, thrust, tilt = self._sat
+        return {"velocity": [sx, sy, sz], "thrust": thrust, "tilt": tilt}
 
     def _axis(self, i: int, e: float, v: float, v_ref: float, a_ref: float, gains: AxisGains) -> tuple[float, bool]:
         """Desired acceleration [m/s²] of axis i and whether its virtual velocity is clamped."""
@@ -198,12 +217,49 @@ class PositionController:
             state.check_finite()
         if not ref_ok:
             _check_reference(ref)
+        u1, phi_d, theta_d = self.law(x, y, z, vx, vy, vz, phi, theta, xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psi_d, dt)
+        return u1, AttitudeReference(np.array((phi_d, theta_d, psi_d)), np.array((0.0, 0.0, dpsi_d)))
 
-        ex, ey, ez = x - xd, y - yd, z - zd
-        gxy, gz = self.gains.xy, self.gains.z
-        ax, sat_x = self._axis(0, ex, vx, vxd, axd, gxy)
-        ay, sat_y = self._axis(1, ey, vy, vyd, ayd, gxy)
-        az, sat_z = self._axis(2, ez, vz, vzd, azd, gz)
+    def law(
+        self,
+        x: float, y: float, z: float, vx: float, vy: float, vz: float, phi: float, theta: float,
+        xd: float, yd: float, zd: float, vxd: float, vyd: float, vzd: float, axd: float, ayd: float, azd: float,
+        psi_d: float, dt: float,
+    ) -> tuple[float, float, float]:  # fmt: skip
+        """The law on plain floats (NED m, m/s, m/s², rad; dt in s): (U1 [N], φ_d [rad], θ_d [rad]).
+
+        No checks (the caller has checked that everything is finite and dt > 0); updates the
+        integrals and the saturation flags as :meth:`__call__` does.
+        """
+        integ = self.integral
+        (k1x, k2x, c1x, c2x, kex, kvx, kix, vmx), (k1y, k2y, c1y, c2y, key, kvy, kiy, vmy), \
+            (k1z, k2z, c1z, c2z, kez, kvz, kiz, vmz) = self._consts  # fmt: skip
+        ix, iy, iz = integ
+        # Each axis exactly as _axis computes it (same operations in the same order).
+        ex = x - xd
+        v_c = vxd - (k2x * ex + c1x * (k1x * ex + k2x * ix)) / k1x
+        if -vmx <= v_c <= vmx:
+            ax = axd - kex * ex - kvx * (vx - vxd) - kix * ix
+            sat_x = False
+        else:
+            ax = -c2x * (vx - (vmx if v_c > 0.0 else -vmx))
+            sat_x = True
+        ey = y - yd
+        v_c = vyd - (k2y * ey + c1y * (k1y * ey + k2y * iy)) / k1y
+        if -vmy <= v_c <= vmy:
+            ay = ayd - key * ey - kvy * (vy - vyd) - kiy * iy
+            sat_y = False
+        else:
+            ay = -c2y * (vy - (vmy if v_c > 0.0 else -vmy))
+            sat_y = True
+        ez = z - zd
+        v_c = vzd - (k2z * ez + c1z * (k1z * ez + k2z * iz)) / k1z
+        if -vmz <= v_c <= vmz:
+            az = azd - kez * ez - kvz * (vz - vzd) - kiz * iz
+            sat_z = False
+        else:
+            az = -c2z * (vz - (vmz if v_c > 0.0 else -vmz))
+            sat_z = True
 
         m = self.params.m
         cc = max(math.cos(phi) * math.cos(theta), self._cos_tilt)
@@ -221,15 +277,14 @@ class PositionController:
         phi_d, theta_d = tilt_from_virtual(u_x, u_y, psi_d)
 
         lim = self.gains.integral_limit
-        integ = self.integral
         if not (sat_x or tilt_sat):
-            integ[0] = min(max(integ[0] + ex * dt, -lim), lim)
+            integ[0] = min(max(ix + ex * dt, -lim), lim)
         if not (sat_y or tilt_sat):
-            integ[1] = min(max(integ[1] + ey * dt, -lim), lim)
+            integ[1] = min(max(iy + ey * dt, -lim), lim)
         if not (sat_z or thrust_sat):
-            integ[2] = min(max(integ[2] + ez * dt, -lim), lim)
-        self.saturated = {"velocity": [sat_x, sat_y, sat_z], "thrust": thrust_sat, "tilt": tilt_sat}
-        return u1, AttitudeReference(np.array((phi_d, theta_d, psi_d)), np.array((0.0, 0.0, dpsi_d)))
+            integ[2] = min(max(iz + ez * dt, -lim), lim)
+        self._sat = (sat_x, sat_y, sat_z, thrust_sat, tilt_sat)
+        return u1, phi_d, theta_d
 
 
 def _check_reference(ref: PositionReference) -> None:

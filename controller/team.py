@@ -283,9 +283,14 @@ class TeamTiming:
     planner: float = 0.0
     cascades: float = 0.0
     traffic: float = 0.0
+    #: answering the gateways and writing the control CSVs
+    io: float = 0.0
+    #: CPU time of this process over the flight (user + system): unlike the wall times above,
+    #: it does not count time the machine gave to other processes
+    cpu: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
-        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "planner", "cascades", "traffic")}
+        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "planner", "cascades", "traffic", "io", "cpu")}
         if self.steps:
             d["per_step_us"] = 1e6 * self.wall / self.steps
             d["per_step_control_us"] = 1e6 * (self.planner + self.cascades) / self.steps
@@ -297,8 +302,9 @@ StepHook = Callable[[int, VehicleState, CascadeOutput, bool, str], None]
 
 
 class ScenarioCommands:
-    """The ground-station commands of a scenario run: the scenario file flies the team, so every
-    request (arm, mode, mission, set-point …) is refused with ``MAV_RESULT_DENIED`` and the reason."""
+    """Ground-station commands of a watch-only link (no planner to command): every request (arm,
+    mode, mission, set-point …) is refused with ``MAV_RESULT_DENIED`` and the reason. Runs of the
+    controller process command the team through :class:`~quadcosim.controller.gcs.fleet.TeamCommander`."""
 
     REASON = "this vehicle is flown by its scenario file; commands are not accepted"
 
@@ -314,42 +320,89 @@ class ScenarioCommands:
         return refuse
 
 
-def ground_link_hook(scenario, offset: int) -> tuple[StepHook, list]:
+#: environment variables of the ground-station signing (kept out of the results folder's files)
+SIGNING_KEY_ENV = "QUADCOSIM_SIGNING_KEY"
+REQUIRE_SIGNING_ENV = "QUADCOSIM_REQUIRE_SIGNING"
+
+
+def signing_from_env() -> tuple[str | None, bool]:
+    """``(key, require)`` of the ground-station links from the environment.
+
+    ``QUADCOSIM_SIGNING_KEY``: 64 hex digits (the 32-byte key) or a passphrase (its SHA-256);
+    ``QUADCOSIM_REQUIRE_SIGNING=1`` refuses unsigned messages. The runner's processes inherit them.
+    """
+    key = os.environ.get(SIGNING_KEY_ENV) or None
+    return key, os.environ.get(REQUIRE_SIGNING_ENV, "") == "1"
+
+
+def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cascade] = (), *,
+                     signing_key: str | bytes | None = None, require_signing: bool | None = None,
+                     ) -> tuple[StepHook, list]:  # fmt: skip
     """One :class:`~quadcosim.controller.groundlink.GroundLink` per team vehicle and the step hook
     that polls each every step and publishes its state when a stream is due (wall clock).
+
+    With ``planner`` the ground stations command the team
+    (:class:`~quadcosim.controller.gcs.fleet.TeamCommander`: the leader takes commands, the
+    followers keep the formation; the parameters of :func:`~quadcosim.controller.gcs.fleet.team_parameters`);
+    without, they only watch (:class:`ScenarioCommands`). Signing defaults to
+    :func:`signing_from_env`.
 
     Returns ``(hook, links)``; close the links after the flight.
     """
     from quadcosim.hil import euler_to_quaternion
 
+    from .gcs.fleet import TeamCommander, team_parameters
     from .gcs.px4_modes import AutoSubMode, MainMode
     from .gcs.vehicle_api import LandedState, VehicleSnapshot
     from .groundlink import GroundLink
 
+    env_key, env_require = signing_from_env()
+    from .gcs.signing import parse_key
+
+    key = signing_key if signing_key is not None else (parse_key(env_key) if env_key else None)
+    require = env_require if require_signing is None else require_signing
     home = (scenario.home.lat, scenario.home.lon, scenario.home.alt)
+    team = TeamCommander(planner, scenario) if planner is not None else None
+    rows = team_parameters(planner, cascades) if planner is not None else []
     links = []
     try:
         for i, _v in enumerate(scenario.team):
-            links.append(GroundLink(i + 1, ScenarioCommands(), offset))
+            if team is None:
+                commands = ScenarioCommands()
+            else:
+                commands = team.leader_commands() if i == team.leader else team.follower_commands(i + 1)
+            link = GroundLink(i + 1, commands, offset, signing_key=key, require_signing=require)
+            for row in rows:
+                link.register_param(row)
+            links.append(link)
     except OSError:
         for link in links:
             link.close()
         raise
     starts = [np.array(v.position, dtype=float) for v in scenario.team]
     wmax = [nominal_params(v.vehicle).omega_max for v in scenario.team]
+    no_rotors = np.zeros(4)
 
     def hook(i: int, state: VehicleState, out: CascadeOutput, armed: bool, mode: str) -> None:
         link = links[i]
+        if team is not None:
+            team.step(i, state.t, state.position, state.velocity)
         link.poll()
         if not link.due():
             return
-        on_ground = mode == "takeoff" and state.position[2] > -0.05
+        if team is not None:
+            fields = team.snapshot_fields(i)
+            omega = out.omega if fields["armed"] else no_rotors
+        else:
+            on_ground = mode == "takeoff" and state.position[2] > -0.05
+            fields = dict(armed=armed, main_mode=int(MainMode.AUTO), sub_mode=int(AutoSubMode.MISSION),
+                          landed_state=int(LandedState.ON_GROUND if on_ground else LandedState.IN_AIR),
+                          home_ned=starts[i])  # fmt: skip
+            omega = out.omega
         link.publish(VehicleSnapshot(
             sysid=i + 1, t_sim=state.t, position=state.position, velocity=state.velocity, euler=state.euler,
             quaternion=euler_to_quaternion(*state.euler), rates=state.rates, t_wall=time.monotonic(), home=home,
-            home_ned=starts[i], armed=armed, main_mode=int(MainMode.AUTO), sub_mode=int(AutoSubMode.MISSION),
-            landed_state=int(LandedState.ON_GROUND if on_ground else LandedState.IN_AIR), rotor_speeds=out.omega,
-            throttle=min(1.0, float(np.sum(out.omega**2)) / (4.0 * wmax[i] ** 2)),
+            rotor_speeds=omega, throttle=min(1.0, float(np.sum(omega**2)) / (4.0 * wmax[i] ** 2)), **fields,
         ))  # fmt: skip
 
     return hook, links
@@ -397,9 +450,10 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     fleet = None
     links: list = []
     if cfg.ground_links:
-        hook, links = ground_link_hook(scenario, cfg.port_offset)
+        hook, links = ground_link_hook(scenario, cfg.port_offset, planner, cascades)
         hooks = (*hooks, hook)
     t_wall0 = time.monotonic()
+    cpu0 = time.process_time()
     try:
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
@@ -411,6 +465,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         climb = planner.climb_time if ground else 0.0
         states: list[VehicleState | None] = [None] * len(team)
         t_wall0 = time.monotonic()
+        cpu0 = time.process_time()
         while True:
             if stop is not None and stop():
                 break
@@ -437,30 +492,42 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             refs = planner.update(t, states, tracks)
             c_ = time.perf_counter()
             mode = "takeoff" if t < climb else planner.mode
+            armed = planner.armed
+            io = 0.0
             for i in fresh:
-                out = cascades[i].step(states[i], refs[i], dt)
-                u, _ = controls_from_omega(out.omega, omega_max[i])
+                client = clients[i]
+                if hooks:
+                    # the hooks take the full output objects (the same numbers as step_values)
+                    out = cascades[i].step(states[i], refs[i], dt)
+                    v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
+                else:
+                    v = cascades[i].step_values(states[i], refs[i], dt)
+                e = time.perf_counter()
                 try:
-                    clients[i].send_controls(u, armed=True, lockstep=lockstep)
+                    # answer first: the gateway steps this vehicle while the next one is computed
+                    client.send_rotor_speeds(v[7], v[8], v[9], v[10], omega_max[i], armed=armed[i], lockstep=lockstep)
                 except LinkClosed:
-                    if grace is None or clients[i].time_usec < grace:
+                    if grace is None or client.time_usec < grace:
                         raise
                     # real time: the gateway ended while older frames were being answered
-                cmd = out.commands
-                logs[i].write(clients[i].time_usec, refs[i].position, out.attitude_ref.euler,
-                              (cmd.U1, cmd.U2, cmd.U3, cmd.U4), out.omega, mode)  # fmt: skip
-                for hook in hooks:
-                    hook(i, states[i], out, True, mode)
+                x_ref, y_ref, z_ref = refs[i].position.tolist()
+                logs[i].write_values(client.time_usec, x_ref, y_ref, z_ref, v, mode)
+                io += time.perf_counter() - e
+                if hooks:
+                    for hook in hooks:
+                        hook(i, states[i], out, armed[i], mode)
             d = time.perf_counter()
             timing.traffic += b - a
             timing.planner += c_ - b
-            timing.cascades += d - c_
+            timing.cascades += d - c_ - io
+            timing.io += io
             timing.steps += 1
             status.write(phase="flying", t=t, steps=timing.steps, duration=scenario.duration)
             if t_us >= end_usec:
                 break
     finally:
         timing.wall = time.monotonic() - t_wall0
+        timing.cpu = time.process_time() - cpu0
         if fleet is not None:
             timing.wait = fleet.wait_time
         for lg in logs:

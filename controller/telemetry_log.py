@@ -57,28 +57,52 @@ class ControlLog:
         self.dt_usec = int(round(dt * 1e6))
         self._f: TextIO | None = open(self.path, "w", encoding="ascii", buffering=1 << 16)  # noqa: SIM115
         self._f.write(",".join(COLUMNS) + "\n")
+        #: formatted rows not yet handed to the file (written in chunks of CHUNK_ROWS)
+        self._rows: list[str] = []
         self.rows = 0
+
+    #: rows buffered before one write to the file
+    CHUNK_ROWS = 256
 
     def write(self, time_usec: int, pos_ref, att_ref, commands, omega, mode: str) -> None:
         """Add the row of the step answering the sensor frame stamped ``time_usec`` [µs].
 
         ``pos_ref`` (3,) [m], ``att_ref`` (3,) [rad], ``commands`` (U1..U4), ``omega`` (4,) [rad/s].
         """
-        f = self._f
-        if f is None:
+        if self._f is None:
             return
         if self.every > 1 and (time_usec // self.dt_usec) % self.every:
             return
-        vals = (time_usec / 1e6, *_floats(pos_ref), *_floats(att_ref), *_floats(commands), *_floats(omega), mode)
-        f.write(_ROW % vals)
+        self._add(_ROW % (time_usec / 1e6, *_floats(pos_ref), *_floats(att_ref), *_floats(commands), *_floats(omega), mode))
+
+    def write_values(self, time_usec: int, x_ref: float, y_ref: float, z_ref: float, values: tuple, mode: str) -> None:
+        """:meth:`write` on plain floats (the same bytes): ``values`` are the 11 floats
+        (φ_d, θ_d, ψ_d [rad], U1, U2, U3 [N], U4 [N·m], Ω1…Ω4 [rad/s]) of ``Cascade.step_values``."""
+        if self._f is None:
+            return
+        if self.every > 1 and (time_usec // self.dt_usec) % self.every:
+            return
+        self._add(_ROW % (time_usec / 1e6, x_ref, y_ref, z_ref, *values, mode))
+
+    def _add(self, row: str) -> None:
+        rows = self._rows
+        rows.append(row)
         self.rows += 1
+        if len(rows) >= self.CHUNK_ROWS:
+            self._f.write("".join(rows))  # type: ignore[union-attr]
+            rows.clear()
 
     def flush(self) -> None:
+        """Hand every buffered row to the file and flush it."""
         if self._f is not None:
+            if self._rows:
+                self._f.write("".join(self._rows))
+                self._rows.clear()
             self._f.flush()
 
     def close(self) -> None:
-        """Flush and close (idempotent)."""
+        """Write what is buffered, then close (idempotent)."""
         if self._f is not None:
+            self.flush()
             self._f.close()
             self._f = None

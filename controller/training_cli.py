@@ -1,6 +1,7 @@
 """``quadcosim train-anfis``: regenerate the ANFIS attitude controller from its teacher.
 
-A thin shell over :func:`quadcosim.controller.training.run_training`.
+The teacher flies the operating points through the co-simulation (``quadcosim run``'s gateway
+and controller processes over MAVLink); a thin shell over :func:`quadcosim.controller.training.run_training`.
 """
 
 from __future__ import annotations
@@ -34,6 +35,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="output folder for anfis_{roll,pitch,yaw}.json/.fis (default: the package's controller/data)",
     )
+    parser.add_argument(
+        "--runs",
+        type=Path,
+        default=None,
+        help="keep the co-simulation runs' results folders here (default: a temporary folder, removed)",
+    )
 
 
 def format_report(rep: dict) -> str:
@@ -53,6 +60,8 @@ def format_report(rep: dict) -> str:
             f"  out          {r['output_range'][0]:+.4g} … {r['output_range'][1]:+.4g}   "
             f"(paper {p['output'][0]:+.4g} … {p['output'][1]:+.4g}, units not stated)",
         ]
+    if rep.get("ranges_vs_paper"):
+        lines.append(f"ranges vs the paper: {rep['ranges_vs_paper']}")
     lines += ["wrote:"] + [f"  {f}" for f in rep["files"]]
     return "\n".join(lines)
 
@@ -65,6 +74,6 @@ def main(args: argparse.Namespace) -> int:
         raise SystemExit(f"train-anfis: --points {args.points}: no such file")
     if args.epochs is not None and args.epochs < 1:
         raise SystemExit("train-anfis: --epochs must be ≥ 1")
-    rep = run_training(args.points, args.out, epochs=args.epochs, seed=args.seed)
+    rep = run_training(args.points, args.out, epochs=args.epochs, seed=args.seed, runs_dir=args.runs)
     print(format_report(rep))
     return 0

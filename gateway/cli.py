@@ -10,8 +10,16 @@ Three vehicles in one process from the runner's config, ports moved by 1000::
 
     quadcosim gateway --config gw.toml --port-offset 1000
 
+Real time, paused, resumed and sped up from a pipe on standard input (one command a line)::
+
+    quadcosim gateway --config gw.toml --mode realtime --control stdin
+    python -m quadcosim.gateway.cli --config gw.toml --control stdin   # the same
+
 When every vehicle listens, one line ``QUADCOSIM_GATEWAY_READY {json}`` is printed on stdout
-(and the config's ``ready_file`` written); see :mod:`quadcosim.gateway.server`.
+(and the config's ``ready_file`` written); see :mod:`quadcosim.gateway.server`. With
+``--control stdin`` the lines ``pause``, ``resume``, ``speed X`` and ``status`` on standard
+input act on the clock, and each applied one is reported on stdout as
+``QUADCOSIM_GATEWAY_CONTROL {json}``; see :mod:`quadcosim.gateway.control`.
 
 Exit codes: 0 finished (end time or stop request: SIGINT/SIGTERM), 2 bad configuration,
 3 autopilot time-out, 4 plant (FMU) failure, 1 other gateway error.
@@ -33,6 +41,8 @@ from .config import MODES, ConfigError, GatewayConfig, VehicleConfig, config_fro
 log = logging.getLogger(__name__)
 
 READY_PREFIX = "QUADCOSIM_GATEWAY_READY "
+CONTROL_PREFIX = "QUADCOSIM_GATEWAY_CONTROL "
+CONTROL_CHANNELS = ("none", "stdin")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -54,6 +64,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ready-file", type=Path, metavar="FILE", help="write the ready info here as JSON")
     parser.add_argument("--summary-file", type=Path, metavar="FILE", help="write the exit summary here as JSON")
     parser.add_argument("--fmu", type=Path, metavar="FILE", help="Quadrotor.fmu (default: build it if needed)")
+    parser.add_argument("--control", choices=CONTROL_CHANNELS, default="none",
+                        help="real-time control lines (pause, resume, speed X, status) from this channel (default none)")
 
 
 def config_from_args(args: argparse.Namespace) -> GatewayConfig:
@@ -96,7 +108,8 @@ def _with_outputs(v: VehicleConfig, out: Path) -> VehicleConfig:
     return replace(v, telemetry=out / "telemetry" / f"{stem}.csv", tlog=out / "mavlink" / f"{stem}.tlog")
 
 
-def run_gateway(config: GatewayConfig | str | Path, print_ready: bool = False, stop: threading.Event | None = None) -> int:
+def run_gateway(config: GatewayConfig | str | Path, print_ready: bool = False, stop: threading.Event | None = None,
+                control: str = "none") -> int:  # fmt: skip
     """Run a gateway to its end; the entry the scenario runner calls (e.g. in a subprocess).
 
     Parameters
@@ -106,6 +119,9 @@ def run_gateway(config: GatewayConfig | str | Path, print_ready: bool = False, s
         Print ``QUADCOSIM_GATEWAY_READY {json}`` on stdout when listening.
     stop : threading.Event, optional
         Set to end the run; SIGINT and SIGTERM set it too (when called in the main thread).
+    control : "none" or "stdin"
+        Read real-time control lines from standard input (reported on stdout when
+        ``print_ready``).
 
     Returns
     -------
@@ -121,6 +137,9 @@ def run_gateway(config: GatewayConfig | str | Path, print_ready: bool = False, s
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
+    if control not in CONTROL_CHANNELS:
+        log.error("control = %r: allowed %s", control, ", ".join(CONTROL_CHANNELS))
+        return 2
     stop = stop or threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -132,8 +151,14 @@ def run_gateway(config: GatewayConfig | str | Path, print_ready: bool = False, s
             sys.stdout.write(READY_PREFIX + json.dumps(info) + "\n")
             sys.stdout.flush()
 
+    def controlled(event: dict) -> None:
+        if print_ready:
+            sys.stdout.write(CONTROL_PREFIX + json.dumps(event) + "\n")
+            sys.stdout.flush()
+
+    control_fd = sys.stdin.fileno() if control == "stdin" else None
     try:
-        serve(cfg, stop=stop, on_ready=ready)
+        serve(cfg, stop=stop, on_ready=ready, control_fd=control_fd, on_control=controlled)
     except AutopilotTimeout as exc:
         log.error("%s", exc)
         return 3
@@ -156,4 +181,11 @@ def main(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 2
-    return run_gateway(cfg, print_ready=True)
+    return run_gateway(cfg, print_ready=True, control=args.control)
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.WARNING, format="%(name)s %(levelname)s: %(message)s")
+    _parser = argparse.ArgumentParser(prog="python -m quadcosim.gateway.cli", description=__doc__.splitlines()[0])
+    configure(_parser)
+    sys.exit(main(_parser.parse_args()))

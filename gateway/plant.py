@@ -292,13 +292,17 @@ class Plant:
 
     def _refresh(self) -> None:
         c = self._c
-        self._check("fmi2GetReal", self._get_real(c, self._real_out_vr, self._n_real_out, self._real_out_buf))
-        self._check("fmi2GetBoolean", self._get_bool(c, self._bool_out_vr, self._n_bool_out, self._bool_out_buf))
-        out = self._out_np
-        if self._contiguous:
-            out[: self._n_real_out] = self._real_out_np
-        else:
-            out[self._real_slots] = self._real_out_np
+        # Real outputs come first in OUTPUT_NAMES (checked at start-up): read them in place.
+        target = self._out_buf if self._contiguous else self._real_out_buf
+        status = self._get_real(c, self._real_out_vr, self._n_real_out, target)
+        if status > fmi2.fmi2Warning:
+            raise self._fail("fmi2GetReal", status)
+        status = self._get_bool(c, self._bool_out_vr, self._n_bool_out, self._bool_out_buf)
+        if status > fmi2.fmi2Warning:
+            raise self._fail("fmi2GetBoolean", status)
+        out = self._out_buf
+        if not self._contiguous:
+            self._out_np[self._real_slots] = self._real_out_np
         for slot, value in zip(self._bool_slots, self._bool_out_buf):
             out[slot] = 1.0 if value else 0.0
 
@@ -353,9 +357,13 @@ class Plant:
         """Advance the plant by one communication step ``dt`` [s] and read its outputs."""
         c = self._c
         if self._in_dirty:
-            self._check("fmi2SetReal", self._set_real(c, self._in_vr, 13, self._in_buf))
+            status = self._set_real(c, self._in_vr, 13, self._in_buf)
+            if status > fmi2.fmi2Warning:
+                raise self._fail("fmi2SetReal", status)
             self._in_dirty = False
-        self._check("fmi2DoStep", self._do_step(c, self._time, dt, 1))
+        status = self._do_step(c, self._time, dt, 1)
+        if status > fmi2.fmi2Warning:
+            raise self._fail("fmi2DoStep", status)
         self._time += dt
         self._refresh()
 

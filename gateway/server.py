@@ -45,12 +45,15 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .config import GatewayConfig
+from .control import ControlError, LineBuffer, RealTimeControl
 from .vehicle import VehicleSim
 
 log = logging.getLogger(__name__)
 
 _POLL_CAP = 0.1  # s: longest poll, so a stop request is seen promptly
 _RECV_SIZE = 1 << 16
+_IDLE_ROWS = 2  # telemetry rows formatted per idle turn: short, so an answer waits little
+_CLOSE_DRAIN = 1.0  # s wall: at exit, wait this long at most for autopilots to close their end
 
 
 class GatewayError(RuntimeError):
@@ -102,13 +105,23 @@ def _write_json_atomic(path: Path, data: dict) -> None:
 
 
 class _Server:
-    def __init__(self, config: GatewayConfig, fmu_path: Path, stop: threading.Event | None) -> None:
+    def __init__(self, config: GatewayConfig, fmu_path: Path, stop: threading.Event | None,
+                 control_fd: int | None = None, on_control: Callable[[dict], None] | None = None) -> None:  # fmt: skip
         self.config = config
         self.stop = stop or threading.Event()
         self.links: list[_Link] = []
         self.poller = select.poll()
-        self.fds: dict[int, tuple[str, _Link]] = {}
+        self.fds: dict[int, tuple[str, _Link | None]] = {}
         self.started = time.monotonic()
+        self.control = RealTimeControl(config.speed)
+        self.on_control = on_control
+        self.control_fd = control_fd
+        self._lines = LineBuffer()
+        self._idle_next = 0
+        self._deferred = False  # some vehicle writes telemetry (rows formatted when idle)
+        if control_fd is not None:
+            self.fds[control_fd] = ("control", None)
+            self.poller.register(control_fd, select.POLLIN)
         try:
             for v in config.vehicles:
                 sim = VehicleSim(v, config, fmu_path)
@@ -118,6 +131,7 @@ class _Server:
                     sim.close()
                     raise
                 link = _Link(sim, listener)
+                self._deferred = self._deferred or sim.writes_telemetry
                 self.links.append(link)
                 self._register(listener, "listen", link, select.POLLIN)
         except BaseException:
@@ -229,6 +243,59 @@ class _Server:
         link.sim.receive(data, now)
         return True
 
+    # -- control channel and idle work -----------------------------------------------------------
+
+    def _read_control(self) -> None:
+        """Apply the control lines that arrived (see :mod:`.control`); EOF closes the channel."""
+        fd = self.control_fd
+        try:
+            data = os.read(fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            log.warning("control channel: read failed (%s); closed", exc.strerror or exc)
+            data = b""
+        if not data:
+            self.fds.pop(fd, None)
+            try:
+                self.poller.unregister(fd)
+            except (KeyError, ValueError):
+                pass
+            self.control_fd = None
+            return
+        for line in self._lines.feed(data):
+            if self.config.mode != "realtime":
+                log.warning("control: %r refused: pause, resume and speed act in real-time mode only", line.strip()[:60])
+                continue
+            try:
+                command = self.control.apply(line)
+            except ControlError as exc:
+                log.warning("control: %s", exc)
+                continue
+            c = self.control
+            t = self.links[0].sim.t if self.links else 0.0
+            log.warning("real time: %s at t = %.3f s (speed x%g)", "paused" if c.paused else "running", t, c.speed)
+            if self.on_control is not None:
+                self.on_control({"event": "control", "command": command, "paused": c.paused, "speed": c.speed, "t": t})
+
+    def _dispatch_other(self, kind: str, link: _Link | None) -> None:
+        if kind == "listen":
+            self._accept(link)
+        elif kind == "control":
+            self._read_control()
+
+    def _idle(self) -> bool:
+        """Do a little deferred work (telemetry rows) of one vehicle; False when there is none."""
+        links = self.links
+        n = len(links)
+        for k in range(n):
+            link = links[(self._idle_next + k) % n]
+            if link.sim.pending_rows:
+                link.sim.write_pending(_IDLE_ROWS)
+                self._idle_next = (self._idle_next + k + 1) % n
+                return True
+        return False
+
     # -- lockstep ------------------------------------------------------------------------------
 
     def _end_reached(self, sim: VehicleSim) -> bool:
@@ -245,18 +312,25 @@ class _Server:
         while not self.stop.is_set():
             if all(link.done for link in self.links):
                 return
-            now = time.monotonic()
-            timeout = _POLL_CAP
-            for link in self.links:
-                if link.client is not None and not link.done:
-                    timeout = min(timeout, max(0.0, link.last_send + resend_after - now))
-            for fd, event in poll(timeout * 1000.0):
+            # Deferred work only while no autopilot is waiting on us.
+            events = poll(0) if self._deferred else ()
+            if not events:
+                if self._idle():
+                    self._lockstep_timeouts()
+                    continue
+                now = time.monotonic()
+                timeout = _POLL_CAP
+                for link in self.links:
+                    if link.client is not None and not link.done:
+                        timeout = min(timeout, max(0.0, link.last_send + resend_after - now))
+                events = poll(timeout * 1000.0)
+            for fd, event in events:
                 entry = fds.get(fd)
                 if entry is None:
                     continue
                 kind, link = entry
-                if kind == "listen":
-                    self._accept(link)
+                if kind != "client":
+                    self._dispatch_other(kind, link)
                     continue
                 if event & select.POLLOUT:
                     self._flush(link)
@@ -305,45 +379,66 @@ class _Server:
 
     def run_realtime(self) -> None:
         cfg = self.config
-        period = cfg.dt / cfg.speed
+        ctl = self.control
         poll = self.poller.poll
+        fds = self.fds
         # Wait until every vehicle's autopilot has connected once, then start the clock.
         while not self.stop.is_set() and not all(link.connected_once for link in self.links):
             for fd, _ev in poll(_POLL_CAP * 1000.0):
-                entry = self.fds.get(fd)
-                if entry and entry[0] == "listen":
-                    self._accept(entry[1])
-                elif entry:
+                entry = fds.get(fd)
+                if entry is None:
+                    continue
+                if entry[0] != "client":
+                    self._dispatch_other(*entry)
+                else:
                     self._read(entry[1], time.monotonic())
             if cfg.connect_timeout > 0 and time.monotonic() - self.started > cfg.connect_timeout:
                 missing = [link.sim.label for link in self.links if not link.connected_once]
                 raise AutopilotTimeout(f"no autopilot connected within connect_timeout = {cfg.connect_timeout:g} s: {', '.join(missing)}")
-        t0 = time.monotonic()
+        # Step k + 1 is due at anchor + (k + 1 - anchor_k) * period; a command re-anchors at the
+        # step reached, so speed changes and pauses never make the clock jump or catch up.
+        version = ctl.version
+        period = cfg.dt / ctl.speed
+        anchor = time.monotonic()
+        anchor_k = 0
+        paused = ctl.paused
         for link in self.links:
-            link.sim.last_command_wall = t0
+            link.sim.last_command_wall = anchor
             self._send(link, link.sim.sensor_frames())
         k = 0
-        late = 0
         while not self.stop.is_set():
             if all(link.done for link in self.links):
                 return
-            deadline = t0 + (k + 1) * period
             now = time.monotonic()
-            timeout = min(_POLL_CAP, max(0.0, deadline - now))
+            if ctl.version != version:
+                version = ctl.version
+                period = cfg.dt / ctl.speed
+                anchor, anchor_k = now, k
+                if paused and not ctl.paused:
+                    for link in self.links:  # the autopilot could not answer frames that were not sent
+                        link.sim.last_command_wall = now
+                paused = ctl.paused
+            deadline = anchor + (k + 1 - anchor_k) * period
+            if paused:
+                timeout = _POLL_CAP
+            else:
+                timeout = min(_POLL_CAP, max(0.0, deadline - now))
+                if timeout > 0.0 and self._deferred and self._idle():
+                    timeout = 0.0
             for fd, event in poll(timeout * 1000.0):
-                entry = self.fds.get(fd)
+                entry = fds.get(fd)
                 if entry is None:
                     continue
                 kind, link = entry
-                if kind == "listen":
-                    self._accept(link)
+                if kind != "client":
+                    self._dispatch_other(kind, link)
                     continue
                 if event & select.POLLOUT:
                     self._flush(link)
                 if event & (select.POLLIN | select.POLLHUP | select.POLLERR):
                     self._read(link, time.monotonic())
             now = time.monotonic()
-            if now < deadline:
+            if paused or ctl.version != version or now < deadline:
                 continue
             for link in self.links:
                 if link.done:
@@ -356,12 +451,10 @@ class _Server:
                 if self._end_reached(sim):
                     link.done = True
             k += 1
-            if now - (t0 + (k + 1) * period) > 0.25:
+            behind = now - (anchor + (k - anchor_k) * period)
+            if behind > 0.25:
                 # More than a quarter second behind the wall clock: drop the backlog, do not race.
-                late += 1
-                behind = now - (t0 + k * period)
-                skipped = int(behind / period)
-                t0 += skipped * period
+                anchor, anchor_k = now, k
                 log.warning("real time: %.3f s behind the wall clock at step %d; the clock is re-based (speed too high for this machine?)", behind, k)
 
     # -- end -----------------------------------------------------------------------------------
@@ -388,15 +481,61 @@ class _Server:
         return {"mode": self.config.mode, "vehicles": out}
 
     def close(self) -> None:
+        self._close_clients()
         for link in self.links:
-            if link.client is not None:
-                try:
-                    link.client.close()
-                except OSError:
-                    pass
-                link.client = None
             link.listener.close()
             link.sim.close()
+
+    def _close_clients(self) -> None:
+        """Close every autopilot connection gracefully.
+
+        Closing a socket that still holds unread bytes (the autopilot's answer to the last
+        frames) sends a reset, and the autopilot may lose frames it has not read yet. So: send
+        what is queued, shut down our sending side (the autopilot reads everything, then end
+        of file), read and discard until the autopilot closes its end (at most
+        ``_CLOSE_DRAIN`` seconds), then close.
+        """
+        draining: dict[int, socket.socket] = {}
+        for link in self.links:
+            sock, link.client = link.client, None
+            if sock is None:
+                continue
+            try:
+                if link.outbox:
+                    sock.settimeout(_CLOSE_DRAIN)
+                    sock.sendall(link.outbox)
+                    link.outbox = b""
+                sock.shutdown(socket.SHUT_WR)
+                sock.setblocking(False)
+                draining[sock.fileno()] = sock
+            except OSError:
+                sock.close()
+        if not draining:
+            return
+        poller = select.poll()
+        for fd in draining:
+            poller.register(fd, select.POLLIN)
+        deadline = time.monotonic() + _CLOSE_DRAIN
+        while draining:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            for fd, _event in poller.poll(left * 1000.0):
+                sock = draining.get(fd)
+                if sock is None:
+                    continue
+                try:
+                    data = sock.recv(_RECV_SIZE)
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except OSError:
+                    data = b""
+                if not data:
+                    poller.unregister(fd)
+                    draining.pop(fd).close()
+        for sock in draining.values():
+            log.info("an autopilot did not close its end within %.1f s of the gateway's; closed", _CLOSE_DRAIN)
+            sock.close()
 
 
 def _log_summary(summary: dict) -> None:
@@ -427,6 +566,8 @@ def serve(
     fmu_path: str | Path | None = None,
     stop: threading.Event | None = None,
     on_ready: Callable[[dict], None] | None = None,
+    control_fd: int | None = None,
+    on_control: Callable[[dict], None] | None = None,
 ) -> dict:
     """Run the gateway until ``end_time``, a stop request, or an error; return the summary.
 
@@ -439,6 +580,12 @@ def serve(
         Set it (from another thread or a signal handler) to end the run cleanly.
     on_ready : callable, optional
         Called with the ready info once every vehicle listens.
+    control_fd : int, optional
+        A readable file descriptor (e.g. 0, standard input) of real-time control lines
+        (``pause``, ``resume``, ``speed X``, ``status``; see :mod:`quadcosim.gateway.control`).
+    on_control : callable, optional
+        Called with ``{"event": "control", "command", "paused", "speed", "t"}`` after each
+        applied control line.
 
     Returns
     -------
@@ -461,7 +608,7 @@ def serve(
         from quadcosim.fmu.build import ensure_fmu
 
         fmu_path = ensure_fmu()
-    server = _Server(config, Path(fmu_path), stop)
+    server = _Server(config, Path(fmu_path), stop, control_fd, on_control)
     summary: dict = {}
     try:
         info = server.ready_info()

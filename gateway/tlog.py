@@ -37,6 +37,12 @@ class TlogWriter:
         self._file.write(_STAMP.pack(self.epoch_usec + sim_time_usec) + frame)
         self.records += 1
 
+    def write_many(self, sim_time_usec: int, frames: list[bytes]) -> None:
+        """Record several frames, each as its own record, all stamped at simulation time [µs]."""
+        # stamp.join(("", f1, f2)) == stamp + f1 + stamp + f2: every record in one write
+        self._file.write(_STAMP.pack(self.epoch_usec + sim_time_usec).join((b"", *frames)))
+        self.records += len(frames)
+
     def close(self) -> None:
         if not self._file.closed:
             self._file.close()

@@ -33,18 +33,17 @@ from .disturbances import DisturbanceSchedule, WindModel
 from .plant import OUTPUT_INDEX, OUTPUT_NAMES, Plant
 from .sensors import SensorModel
 from .tlog import TlogWriter
+from .wire import FrameEncoder, single_actuator_frame
 
 log = logging.getLogger(__name__)
 
 #: Columns of the plant telemetry CSV: time [s], every FMU output (SI), applied rotor commands [rad/s].
 TELEMETRY_COLUMNS = ("t",) + OUTPUT_NAMES + ("omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4")
 
-_I = OUTPUT_INDEX
-_Q = (_I["qw"], _I["qx"], _I["qy"], _I["qz"])
-_W = (_I["p"], _I["q"], _I["r"])
-_P = (_I["x"], _I["y"], _I["z"])
-_V = (_I["vx"], _I["vy"], _I["vz"])
-_A = (_I["acc_x"], _I["acc_y"], _I["acc_z"])
+#: Telemetry rows held before they are formatted and written (formatting a float's shortest
+#: repr is the costly part; it is done when the loop is idle, see :meth:`VehicleSim.write_pending`).
+TELEMETRY_BATCH = 512
+_N_OUT = len(OUTPUT_NAMES)
 
 
 def vehicle_parameters(name: str) -> dict[str, float]:
@@ -114,6 +113,7 @@ class VehicleSim:
         self.plant.set_wind(self.wind.value)
 
         self.encoder = hil.Encoder(vehicle.sysid, hil.SIMULATOR_COMPONENT_ID)
+        self._wire = FrameEncoder(self.encoder, self.home)
         self.parser = hil.FrameParser(
             accept_sysid=vehicle.sysid, accept_msgids=(hil.MSG_HIL_ACTUATOR_CONTROLS, hil.MSG_HEARTBEAT)
         )
@@ -125,6 +125,11 @@ class VehicleSim:
             self._csv = open(path, "w", encoding="ascii", buffering=1 << 16)  # noqa: SIM115 (closed in close())
             self._csv.write(",".join(TELEMETRY_COLUMNS) + "\n")
         self._csv_every = vehicle.telemetry_every
+        # Rows wait here as doubles; "%r" formats each exactly as repr() (identical bytes).
+        self._rows = np.empty((TELEMETRY_BATCH, len(TELEMETRY_COLUMNS))) if self._csv is not None else None
+        self._rows_head = 0  # first row not yet written
+        self._rows_n = 0  # rows held
+        self._row_format = ",".join(["%r"] * len(TELEMETRY_COLUMNS)) + "\n"
 
         self.step_index = 0
         self.answered = False
@@ -167,35 +172,25 @@ class VehicleSim:
         """
         t_us = self.time_usec
         out = self.plant.outputs_view().tolist()  # Python floats: cheaper arithmetic than NumPy scalars
-        enc = self.encoder
+        fast = self._wire
         values, fields = self.sensors.sensor_values(t_us, out, self.wind.value)
-        frames = [hil.encode_hil_sensor_values(enc, t_us, values, fields)]
+        frames = [fast.sensor(t_us, values, fields)]
         if self.step_index % self._state_every == 0:
-            frames.append(
-                hil.encode_hil_state_values(
-                    enc, t_us,
-                    (out[_Q[0]], out[_Q[1]], out[_Q[2]], out[_Q[3]]),
-                    (out[_W[0]], out[_W[1]], out[_W[2]]),
-                    (out[_P[0]], out[_P[1]], out[_P[2]]),
-                    (out[_V[0]], out[_V[1]], out[_V[2]]),
-                    (out[_A[0]], out[_A[1]], out[_A[2]]),
-                    self.home,
-                )  # fmt: skip
-            )
+            frames.append(fast.state(t_us, out))
         gps = self.sensors.gps(t_us, out)
         if gps is not None:
-            frames.append(hil.encode_hil_gps(enc, gps))
+            frames.append(hil.encode_hil_gps(self.encoder, gps))
         k = t_us // self._hb_schedule
         if k != self._hb_last:
             self._hb_last = k
-            frames.append(hil.encode_heartbeat(enc, hil.SIMULATOR_HEARTBEAT))
+            frames.append(hil.encode_heartbeat(self.encoder, hil.SIMULATOR_HEARTBEAT))
         if self.tlog is not None:
-            for f in frames:
-                self.tlog.write(t_us, f)
+            self.tlog.write_many(t_us, frames)
         data = b"".join(frames)
         self.last_frames = data
-        self.counters["sensor_frames"] += 1
-        self.counters["frames_sent"] += len(frames)
+        c = self.counters
+        c["sensor_frames"] += 1
+        c["frames_sent"] += len(frames)
         return data
 
     def resend(self) -> bytes:
@@ -212,7 +207,16 @@ class VehicleSim:
         every valid answer replaces the command. ``now`` is the wall-clock time (monotonic [s]).
         """
         self.counters["bytes_in"] += len(data)
-        for frame in self.parser.feed(data):
+        parser = self.parser
+        if not parser.buffered:
+            payload = single_actuator_frame(data, self.sysid)
+            if payload is not None:  # the usual case: exactly one answer; same counts as the parser's
+                parser.counters.frames += 1
+                if self.tlog is not None:
+                    self.tlog.write(self.time_usec, data)
+                self._on_actuator(hil.decode_hil_actuator_controls(payload), now)
+                return
+        for frame in parser.feed(data):
             if self.tlog is not None:
                 self.tlog.write(self.time_usec, frame.raw)
             if frame.msgid == hil.MSG_HIL_ACTUATOR_CONTROLS:
@@ -245,9 +249,16 @@ class VehicleSim:
 
     def _set_controls(self, msg: hil.ActuatorControls) -> None:
         good = self._good_controls
-        if not msg.armed:
+        if not msg.mode & hil.MODE_FLAG_SAFETY_ARMED:
             self.counters["disarmed_answers"] += 1
             self.command = [0.0, 0.0, 0.0, 0.0]
+            return
+        controls = msg.controls
+        u0, u1, u2, u3 = controls[0], controls[1], controls[2], controls[3]
+        if 0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0:  # NaN fails too
+            good[0], good[1], good[2], good[3] = u0, u1, u2, u3
+            w = self.omega_max
+            self.command = [u0 * w, u1 * w, u2 * w, u3 * w]
             return
         cmd = [0.0, 0.0, 0.0, 0.0]
         for k in range(4):
@@ -293,8 +304,40 @@ class VehicleSim:
         self.answered = False
 
     def _write_row(self, t: float) -> None:
-        out = self.plant.outputs_view().tolist()
-        self._csv.write(repr(t) + "," + ",".join(map(repr, out)) + "," + ",".join(map(repr, self.command)) + "\n")
+        """Hold the telemetry row of time ``t`` [s] (state before the step, command over it)."""
+        n = self._rows_n
+        if n == TELEMETRY_BATCH:
+            self.write_pending()
+            n = 0
+        row = self._rows[n]
+        row[0] = t
+        row[1 : 1 + _N_OUT] = self.plant.outputs_view()
+        row[1 + _N_OUT :] = self.command
+        self._rows_n = n + 1
+
+    @property
+    def writes_telemetry(self) -> bool:
+        """True when this vehicle writes a telemetry CSV."""
+        return self._csv is not None
+
+    @property
+    def pending_rows(self) -> int:
+        """Telemetry rows held, not yet written."""
+        return self._rows_n - self._rows_head
+
+    def write_pending(self, max_rows: int | None = None) -> int:
+        """Format and write up to ``max_rows`` held telemetry rows (all when None); returns how many."""
+        head, n = self._rows_head, self._rows_n
+        end = n if max_rows is None else min(n, head + max_rows)
+        if end <= head:
+            return 0
+        values = self._rows[head:end].ravel().tolist()
+        self._csv.write((self._row_format * (end - head)) % tuple(values))
+        if end == n:
+            self._rows_head = self._rows_n = 0
+        else:
+            self._rows_head = end
+        return end - head
 
     # -- end -----------------------------------------------------------------------------------
 
@@ -316,6 +359,7 @@ class VehicleSim:
         if self._csv is not None:
             if self.plant._fmu is not None and self.step_index % self._csv_every == 0:
                 self._write_row(self.t)
+            self.write_pending()
             self._csv.close()
             self._csv = None
         if self.tlog is not None:

@@ -51,7 +51,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gateway-processes", type=int, default=1, metavar="N",
                         help="spread the vehicles over N gateway processes (default 1)")
     parser.add_argument("--ground-links", action="store_true",
-                        help="PX4-style ground-station link per team vehicle (UDP to 14550 + offset): watch in QGroundControl")
+                        help="PX4-style ground-station link per team vehicle (UDP to 14550 + offset): watch and command the team "
+                             "from QGroundControl, MAVProxy or MAVSDK")
+    parser.add_argument("--signing-key", default=None, metavar="KEY",
+                        help="MAVLink 2 signing key of the ground-station links: 64 hex digits (the key) or a "
+                             "passphrase (key = its SHA-256, as MAVProxy's 'signing setup'); with --ground-links")
+    parser.add_argument("--require-signing", action="store_true",
+                        help="refuse unsigned ground-station messages (commands get DENIED); needs --signing-key")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -69,6 +75,27 @@ def main(args: argparse.Namespace) -> int:
     if args.gateway_processes < 1:
         print("error: --gateway-processes must be >= 1", file=sys.stderr)
         return 2
+    if (args.signing_key is not None or args.require_signing) and not args.ground_links:
+        print("error: --signing-key and --require-signing are for the ground-station links; add --ground-links",
+              file=sys.stderr)
+        return 2
+    if args.require_signing and not args.signing_key:
+        print("error: --require-signing needs --signing-key KEY (64 hex digits or a passphrase)", file=sys.stderr)
+        return 2
+    if args.signing_key is not None:
+        import os
+
+        from quadcosim.controller.gcs.signing import parse_key
+        from quadcosim.controller.team import REQUIRE_SIGNING_ENV, SIGNING_KEY_ENV
+
+        try:
+            parse_key(args.signing_key)
+        except ValueError as exc:
+            print(f"error: --signing-key: {exc}", file=sys.stderr)
+            return 2
+        # the controller process inherits the key; it stays out of the results folder's files
+        os.environ[SIGNING_KEY_ENV] = args.signing_key
+        os.environ[REQUIRE_SIGNING_ENV] = "1" if args.require_signing else "0"
     kwargs = dict(port_offset=args.port_offset, realtime=args.realtime, speed=args.speed,
                   progress=not args.no_progress, gateway_processes=args.gateway_processes,
                   ground_links=args.ground_links)  # fmt: skip

@@ -9,7 +9,7 @@
 3. create the results folder (:func:`quadcosim.results.create_run_folder`), write
    ``scenario.toml`` and, in the private work folder ``.run/``, one gateway config per gateway
    process and the run config of the controller process;
-4. start the gateway process(es) (``python -m quadcosim.runner gateway CONFIG``, each serving
+4. start the gateway process(es) (``python -m quadcosim.gateway.cli --config CONFIG``, each serving
    one or several vehicles, the moving obstacles included), wait for their ready files, then
    the controller process (``python -m quadcosim.controller.team``) and, with moving obstacles,
    their pilot (``python -m quadcosim.controller.obstacle_pilot``);
@@ -23,19 +23,17 @@ write identical folders except ``timing.json``; ``.run/`` (configs, logs, status
 after a successful run and kept after a failed one, for diagnosis.
 
 Real time, pause and speed
-    With ``realtime=True`` the gateways pace the plant to the wall clock. Their host process
-    reads commands on its stdin, one per line: ``pause``, ``resume``, ``speed X`` (X > 0, sim
-    seconds per wall second). It applies them by running the gateway on a scalable clock
-    (``time.monotonic`` of that process advances at ``X / speed`` of the wall clock, 0 when
-    paused). :func:`run_scenario` forwards keys from a terminal: space pauses/resumes, ``+``
-    doubles and ``-`` halves the speed.
+    With ``realtime=True`` the gateways pace the plant to the wall clock. Each is started with
+    ``--control stdin`` and takes the lines ``pause``, ``resume`` and ``speed X`` (X > 0, sim
+    seconds per wall second) on its standard input (see :mod:`quadcosim.gateway.control`).
+    :func:`run_scenario` forwards keys from a terminal: space pauses/resumes, ``+`` doubles and
+    ``-`` halves the speed.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import shutil
 import signal
@@ -87,7 +85,14 @@ def _vehicle_table(scenario: Scenario, index: int) -> dict:
     v = scenario.vehicles[index]
     sysid = index + 1
     is_team = index < len(scenario.team)
-    if is_team:
+    velocity, rates = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    if is_team and v.initial is not None:
+        # a start state off the reference: the references still come from position and yaw
+        position = [float(a + b) for a, b in zip(v.position, v.initial.offset)]
+        euler = [float(a) for a in v.initial.euler]
+        velocity = [float(a) for a in v.initial.velocity]
+        rates = [float(a) for a in v.initial.rates]
+    elif is_team:
         position = list(v.position)
         euler = [0.0, 0.0, float(v.yaw)]
     else:
@@ -100,7 +105,7 @@ def _vehicle_table(scenario: Scenario, index: int) -> dict:
         "name": v.name,
         "vehicle": v.vehicle,
         "plant": {k: float(x) for k, x in v.plant},
-        "initial": {"position": position, "euler": euler},
+        "initial": {"position": position, "euler": euler, "velocity": velocity, "rates": rates},
         "sensors": {"noise": bool(scenario.sensors.noise)},
         "telemetry": str(Path(results.RAW_DIR) / f"{sysid}_{v.name}.plant.csv"),
         "tlog": str(Path(results.MAVLINK_DIR) / f"{sysid}_{v.name}.tlog"),
@@ -404,7 +409,7 @@ def run_scenario(
     unexpected = False
     try:
         for k, path in enumerate(gw_files):
-            p = _start(f"gateway{k}", ["-m", "quadcosim.runner", "gateway", str(path.relative_to(folder))], folder,
+            p = _start(f"gateway{k}", _gateway_command(path.relative_to(folder), sc.mode == "realtime"), folder,
                        stdin=sc.mode == "realtime")  # fmt: skip
             gateways.append(p)
             procs.append(p)
@@ -596,109 +601,12 @@ def run_compare(scenario: Scenario | str | Path, out: str | Path = "results", **
     return runs, report
 
 
-# -- the gateway host process -----------------------------------------------------------------------
+# -- gateway processes ---------------------------------------------------------------------------
 
 
-class ScaledClock:
-    """A monotonic clock that runs at ``factor`` times the real one (0 = paused)."""
-
-    def __init__(self, real=time.monotonic) -> None:
-        self._real = real
-        self._lock = threading.Lock()
-        self.r0 = real()
-        self.v0 = self.r0
-        self.factor = 1.0
-
-    def __call__(self) -> float:
-        return self.v0 + (self._real() - self.r0) * self.factor
-
-    def set_factor(self, factor: float) -> None:
-        with self._lock:
-            now = self()
-            self.r0 = self._real()
-            self.v0 = now
-            self.factor = factor
-
-
-class RealTimeControl:
-    """Applies the real-time commands ``pause``, ``resume`` and ``speed X`` to a :class:`ScaledClock`.
-
-    ``base_speed`` is the speed the gateway was configured with (its clock then runs at
-    ``X / base_speed`` of the wall clock).
-    """
-
-    def __init__(self, clock: ScaledClock, base_speed: float) -> None:
-        self.clock = clock
-        self.base_speed = base_speed
-        self.speed = base_speed
-        self.paused = False
-
-    def apply(self, line: str) -> bool:
-        """Apply one command line; False (and a warning) for an unknown or invalid one."""
-        words = line.split()
-        if not words:
-            return False
-        if words == ["pause"]:
-            self.paused = True
-        elif words == ["resume"]:
-            self.paused = False
-        elif words[0] == "speed" and len(words) == 2:
-            try:
-                value = float(words[1])
-            except ValueError:
-                value = -1.0
-            if not (math.isfinite(value) and value > 0):
-                log.warning("real time: 'speed %s' refused; give a speed > 0", words[1])
-                return False
-            self.speed = value
-        else:
-            log.warning("real time: unknown command %r; known: pause, resume, speed X", line.strip())
-            return False
-        self.clock.set_factor(0.0 if self.paused else self.speed / self.base_speed)
-        log.warning("real time: %s", "paused" if self.paused else f"speed x{self.speed:g}")
-        return True
-
-
-def _control_thread(control: RealTimeControl) -> None:
-    for line in sys.stdin:
-        control.apply(line)
-
-
-def gateway_main(config_path: str) -> int:
-    """Host one gateway process: ``python -m quadcosim.runner gateway CONFIG``.
-
-    Exit status: 0 done (or stopped by SIGINT/SIGTERM), 2 bad config, 3 gateway error.
-    """
-    from quadcosim.gateway.config import ConfigError, load_config
-    from quadcosim.gateway.server import GatewayError, serve
-
-    logging.basicConfig(level=logging.WARNING, format="%(name)s %(levelname)s: %(message)s")
-    try:
-        cfg = load_config(config_path)
-    except ConfigError as exc:
-        print(f"gateway: {exc}", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-
-    def on_signal(signum, frame):  # noqa: ARG001
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    if cfg.mode == "realtime":
-        clock = ScaledClock()
-        time.monotonic = clock  # the gateway's pacing and hold times follow this clock
-        threading.Thread(target=_control_thread, args=(RealTimeControl(clock, cfg.speed),), daemon=True).start()
-    try:
-        serve(cfg, stop=stop)
-    except (GatewayError, OSError, RuntimeError, ValueError) as exc:
-        print(f"gateway: {exc}", file=sys.stderr)
-        return 3
-    return 0
-
-
-if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "gateway":
-        sys.exit(gateway_main(sys.argv[2]))
-    print("usage: python -m quadcosim.runner gateway CONFIG.toml", file=sys.stderr)
-    sys.exit(2)
+def _gateway_command(config: Path, realtime: bool) -> list[str]:
+    """Arguments after ``python`` of one gateway process (real time: control lines on stdin)."""
+    args = ["-m", "quadcosim.gateway.cli", "--config", str(config)]
+    if realtime:
+        args += ["--control", "stdin"]
+    return args

@@ -87,6 +87,31 @@ class Home:
 
 
 @dataclass(frozen=True)
+class StartState:
+    """The plant's start state where it differs from what the vehicle is told to fly (hover start).
+
+    The references stay those of ``position`` and ``yaw``, so a start state flies a recovery or a
+    step: a tilted or spinning start, a position error of ``offset``, a heading error.
+
+    Attributes
+    ----------
+    offset : (x, y, z)
+        The plant starts at ``position + offset``, NED [m] (a position step of −offset).
+    euler : (φ, θ, ψ)
+        Start attitude, ZYX [rad]; in the file ψ defaults to the vehicle's ``yaw``.
+    velocity : (vx, vy, vz)
+        Start velocity, NED [m/s].
+    rates : (p, q, r)
+        Start body rates, FRD [rad/s].
+    """
+
+    offset: Vec3 = (0.0, 0.0, 0.0)
+    euler: Vec3 = (0.0, 0.0, 0.0)
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    rates: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
 class TeamVehicle:
     """One member of the formation team.
 
@@ -106,6 +131,9 @@ class TeamVehicle:
     plant : tuple of (name, value)
         Overrides of the plant's parameters only (robustness studies), SI units, e.g. ``m = 0.6``.
         The autopilot keeps the nominal values of ``vehicle``.
+    initial : StartState or None
+        The plant's start state where it differs from ``position``/``yaw`` and rest (``start =
+        "hover"`` only); None: at rest at ``position``, level, heading ``yaw``.
     """
 
     name: str
@@ -114,6 +142,7 @@ class TeamVehicle:
     yaw: float = 0.0
     vehicle: str = "os4"
     plant: tuple[tuple[str, float], ...] = ()
+    initial: StartState | None = None
 
 
 @dataclass(frozen=True)
@@ -778,15 +807,58 @@ def _team(r: _Reader, start: str, altitude: float, known: tuple[str, ...], names
         yaw = t.number("yaw", 0.0, lo=-math.pi, hi=math.pi, unit="rad")
         vdef = _vehicle_ref(t, known)
         plant = _plant(t, "plant")
+        initial = _start_state(t, start, yaw, pos[2] if pos else None) if t.has("initial") else None
+        t.raw("initial")
         t.finish()
         _register(t, name, where, names)
-        team.append(TeamVehicle(name, role, pos or (0.0, 0.0, 0.0), yaw, vdef, plant))  # type: ignore[arg-type]
+        team.append(TeamVehicle(name, role, pos or (0.0, 0.0, 0.0), yaw, vdef, plant, initial))  # type: ignore[arg-type]
     if not team:
         r.error("team", "no vehicles", "at least one [[team]] table with role = 'leader'")
     leaders = [v.name for v in team if v.role == "leader"]
     if team and len(leaders) != 1:
         r.error("team", f"{len(leaders)} leaders ({', '.join(leaders) or 'none'})", "exactly one vehicle with role = 'leader'")
     return team
+
+
+#: bounds of a team vehicle's start state (a flyable recovery, not a numerical stunt)
+_MAX_START_TILT = 1.2  # rad, |φ|, |θ| (beyond ~70° the thrust can no longer hold altitude)
+_MAX_START_RATE = 20.0  # rad/s, |p|, |q|, |r|
+_MAX_START_SPEED = 20.0  # m/s, each velocity component
+_MAX_START_OFFSET = 100.0  # m, each offset component
+
+
+def _start_state(t: _Reader, start: str, yaw: float, z: float | None) -> StartState:
+    """The ``[team.initial]`` table; ψ defaults to the vehicle's yaw."""
+    s = _Reader(t.table_of("initial"), t.key("initial"), t.errors)
+    zero = (0.0, 0.0, 0.0)
+    offset = s.vector("offset", (3,), zero) or zero
+    euler = s.vector("euler", (2, 3), None) if s.has("euler") else None
+    s.raw("euler")
+    velocity = s.vector("velocity", (3,), zero) or zero
+    rates = s.vector("rates", (3,), zero) or zero
+    s.finish()
+    if euler is None:
+        euler = (0.0, 0.0, yaw)
+    elif len(euler) == 2:
+        euler = (euler[0], euler[1], yaw)
+    checks = (
+        ("offset", offset, _MAX_START_OFFSET, "m"),
+        ("velocity", velocity, _MAX_START_SPEED, "m/s"),
+        ("rates", rates, _MAX_START_RATE, "rad/s"),
+        ("euler", euler[:2], _MAX_START_TILT, "rad (roll and pitch)"),
+    )
+    for key, vec, bound, unit in checks:
+        if any(math.isfinite(v) and abs(v) > bound for v in vec):
+            s.error(s.key(key), f"{list(vec)!r} exceeds {bound:g} {unit}", f"components in [-{bound:g}, {bound:g}] {unit}")
+    if math.isfinite(euler[2]) and abs(euler[2]) > math.pi:
+        s.error(s.key("euler"), f"start yaw {euler[2]!r} rad is outside [-pi, pi]", "a yaw in [-pi, pi] rad")
+    if start == "ground":
+        t.error(t.key("initial"), "a start state needs an airborne start, but start is 'ground'",
+                "leave [team.initial] out, or use start = 'hover'")
+    elif z is not None and math.isfinite(offset[2]) and z + offset[2] >= 0.0:
+        s.error(s.key("offset"), f"puts the start at z = {z + offset[2]:g} m, on or below the ground (NED, z down)",
+                "an offset that keeps position z + offset z < 0")
+    return StartState(offset, euler, velocity, rates)  # type: ignore[arg-type]
 
 
 def _path(r: _Reader) -> LeaderPath:
@@ -1050,7 +1122,7 @@ def replace_in(scenario: Scenario, **changes: object) -> Scenario:
 
 __all__ = [
     "Avoidance", "Disturbance", "Formation", "Home", "LeaderPath", "MovingObstacle", "Results",
-    "Scenario", "ScenarioError", "Sensors", "StationaryObstacle", "TeamVehicle", "Wind",
+    "Scenario", "ScenarioError", "Sensors", "StartState", "StationaryObstacle", "TeamVehicle", "Wind",
     "default_triangle_offsets", "dump_scenario", "known_vehicle_definitions", "load_scenario", "plant_parameters",
     "loads_scenario", "parse_scenario", "replace_in", "scenario_to_dict",
 ]

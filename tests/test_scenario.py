@@ -276,7 +276,7 @@ def test_readme_documents_every_field() -> None:
 
     readme = (SCENARIOS / "README.md").read_text(encoding="utf-8")
     classes = [S.Scenario, S.Home, S.TeamVehicle, S.Formation, S.LeaderPath, S.StationaryObstacle,
-               S.MovingObstacle, S.Avoidance, S.Disturbance, S.Wind, S.Sensors, S.Results]
+               S.MovingObstacle, S.Avoidance, S.Disturbance, S.Wind, S.Sensors, S.Results, S.StartState]
     missing = [f"{c.__name__}.{f.name}" for c in classes for f in dataclasses.fields(c)
                if f"`{f.name}`" not in readme and f".{f.name}`" not in readme and f"[{f.name}]" not in readme
                and f"[[{f.name}]]" not in readme and f"{f.name}." not in readme and f".{f.name}]" not in readme]
@@ -297,3 +297,43 @@ def test_optional_and_nested_values_round_trip() -> None:
     assert sc.epoch == dt.datetime(2025, 6, 1, 10, 0, tzinfo=dt.timezone.utc)
     assert sc.vehicles[-1].name == "u" and len(sc.vehicles) == 4  # system id 4
     assert loads_scenario(dump_scenario(sc)) == sc
+
+
+def test_team_start_state_defaults_round_trips_and_reaches_the_gateway() -> None:
+    from quadcosim.runner import gateway_configs
+
+    data = modified(team__0__yaw=0.6,
+                    team__0__initial={"offset": [-2.0, 0.0, 0.5], "euler": [0.3, -0.2], "rates": [0.0, 0.0, 1.0]},
+                    team__1__initial={"euler": [0.1, 0.0, -0.4], "velocity": [1.0, 0.0, 0.0]})
+    sc = parse_scenario(data)
+    lead, f1, f2 = sc.team
+    assert lead.initial.euler == (0.3, -0.2, 0.6)  # ψ defaults to the vehicle's yaw
+    assert lead.initial.velocity == (0.0, 0.0, 0.0) and f2.initial is None
+    assert loads_scenario(dump_scenario(sc)) == sc
+    gw = gateway_configs(sc, 0)[0]["vehicle"]
+    # the plant starts off the reference; the reference (scenario position, yaw) is unchanged
+    assert gw[0]["initial"] == {"position": [-2.0, 0.0, -9.5], "euler": [0.3, -0.2, 0.6],
+                                "velocity": [0.0, 0.0, 0.0], "rates": [0.0, 0.0, 1.0]}
+    assert gw[1]["initial"]["euler"] == [0.1, 0.0, -0.4] and gw[1]["initial"]["velocity"] == [1.0, 0.0, 0.0]
+    assert gw[2]["initial"] == {"position": [-5.0, -5.0, -10.0], "euler": [0.0, 0.0, 0.0],
+                                "velocity": [0.0, 0.0, 0.0], "rates": [0.0, 0.0, 0.0]}
+
+
+@pytest.mark.parametrize(
+    "initial, field, words",
+    [
+        ({"euler": [1.3, 0.0]}, "team[0].initial.euler", "exceeds 1.2 rad"),
+        ({"euler": [0.0, 0.0, 4.0]}, "team[0].initial.euler", "outside [-pi, pi]"),
+        ({"rates": [0.0, 25.0, 0.0]}, "team[0].initial.rates", "exceeds 20 rad/s"),
+        ({"offset": [0.0, 0.0, 10.0]}, "team[0].initial.offset", "below the ground"),
+        ({"offset": [0.0, 0.0]}, "team[0].initial.offset", "a list of 3 numbers"),
+        ({"spin": 1.0}, "team[0].initial.spin", "unknown key"),
+    ],
+)
+def test_team_start_state_errors_name_the_field(initial: dict, field: str, words: str) -> None:
+    assert words in one_error(modified(team__0__initial=initial), field)
+
+
+def test_team_start_state_needs_an_airborne_start() -> None:
+    data = modified(start="ground", team__0__position=[0.0, 0.0], team__0__initial={"euler": [0.1, 0.0]})
+    assert "start is 'ground'" in one_error(data, "team[0].initial")

@@ -37,6 +37,23 @@ def signing_key(key: bytes | str) -> bytes:
     return bytes(key)
 
 
+def parse_key(text: str) -> bytes:
+    """The 32-byte key a user typed: 64 hex digits are the key itself, anything else a passphrase (SHA-256).
+
+    Raises
+    ------
+    ValueError
+        For an empty text.
+    """
+    text = text.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    return signing_key(text)
+
+
 def signing_timestamp(unix_time: float | None = None) -> int:
     """Signing timestamp (10 µs units since 2015-01-01) for a UNIX time [s], default now."""
     now = time.time() if unix_time is None else unix_time

@@ -1,8 +1,10 @@
-"""The training pipeline on the real plant FMU: smoke run, determinism, the shipped default."""
+"""The training pipeline through the co-simulation: smoke run, determinism, the shipped default."""
 
 from __future__ import annotations
 
 import json
+import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +18,8 @@ from quadcosim.controller.anfis_controller import CHANNELS, AnfisAttitudeControl
 from quadcosim.controller.cascade import make_cascade
 from quadcosim.controller.params import NominalParams
 from quadcosim.controller.types import PositionReference
+from quadcosim.runner import gateway_configs
+from quadcosim.scenario import parse_scenario
 
 SCEN = Path(__file__).resolve().parents[2] / "scenarios" / "training"
 SMOKE = SCEN / "smoke.toml"
@@ -24,7 +28,32 @@ SMOKE = SCEN / "smoke.toml"
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("anfis")
-    return out, training.run_training(SMOKE, out)
+    runs = tmp_path_factory.mktemp("runs")
+    rep = training.run_training(SMOKE, out, runs_dir=runs)
+    rep["runs_dir"] = runs
+    return out, rep
+
+
+def test_smoke_points_fly_as_scenario_runs_of_the_co_simulation(smoke_run):
+    _, rep = smoke_run
+    runs = rep["runs_dir"]
+    # five hold/step points and the random point share one run; the leg (leader + follower) is another
+    assert sorted(p.name for p in runs.iterdir()) == ["train_leg005", "train_points0"]
+    assert rep["provenance"]["n_runs"] == 2 and "MAVLink HIL" in rep["provenance"]["flown_by"]
+    for run, names in (("train_points0", ["p000", "p001", "p002", "p003", "p004", "p006"]),
+                       ("train_leg005", ["p005", "p005f1"])):
+        scenario = tomllib.loads((runs / run / "scenario.toml").read_text())
+        assert scenario["controller"] == "backstepping" and scenario["mode"] == "lockstep"
+        assert [v["name"] for v in scenario["team"]] == names
+        tel = sorted(p.name for p in (runs / run / "telemetry").glob("*.csv"))
+        assert tel == [f"{i + 1}_{n}.csv" for i, n in enumerate(names)]
+        assert all((runs / run / "mavlink" / f"{i + 1}_{n}.tlog").stat().st_size > 0 for i, n in enumerate(names))
+    # the tilted start of point 0 is in its telemetry: the plant began at φ = 0.3 rad, θ = −0.2 rad
+    from quadcosim import results
+
+    tel, _ = results.read_telemetry(runs / "train_points0" / "telemetry" / "1_p000.csv")
+    assert tel["phi"][0] == pytest.approx(0.3) and tel["theta"][0] == pytest.approx(-0.2)
+    assert tel["t"][1] - tel["t"][0] == pytest.approx(0.008)  # decimate = 2 at dt = 4 ms
 
 
 def test_smoke_pipeline_writes_three_systems_that_match_their_teacher(smoke_run):
@@ -90,9 +119,65 @@ def test_closed_loop_step_with_shipped_anfis_settles(inner):
     assert np.max(np.abs(s[:, 6:8])) < 0.6  # rad: never near flipping (tilt limit 30°)
 
 
+def test_telemetry_samples_are_plant_attitude_minus_logged_reference():
+    # φ = 0.1, φ_ref = 0.04 → e = 0.06; level with p = 0.2 → φ̇ = 0.2. θ = 0.3 rad, q = 0.5,
+    # r = 0.4, φ = 0.1: θ̇ = q cos φ − r sin φ, ψ̇ = (q sin φ + r cos φ)/cos θ. Yaw 3.1 vs −3.1
+    # wraps to 3.1 + 3.1 − 2π. The third row is after the duration, the second has no reference.
+    nan = math.nan
+    tel = {
+        "t": np.array([0.0, 0.004, 0.008]),
+        "phi": np.array([0.1, 0.1, 0.1]), "theta": np.array([0.3, 0.3, 0.3]), "psi": np.array([3.1, 3.1, 3.1]),
+        "p": np.array([0.2, 0.2, 0.2]), "q": np.array([0.5, 0.5, 0.5]), "r": np.array([0.4, 0.4, 0.4]),
+        "phi_ref": np.array([0.04, nan, 0.0]), "theta_ref": np.array([0.2, nan, 0.0]),
+        "psi_ref": np.array([-3.1, nan, 0.0]),
+        "U2": np.array([1.0, 9.0, 9.0]), "U3": np.array([2.0, 9.0, 9.0]), "U4": np.array([0.3, 9.0, 9.0]),
+    }
+    s = training.telemetry_samples(tel, duration=0.004)
+    tq = 0.5 * math.sin(0.1) + 0.4 * math.cos(0.1)
+    expect = {
+        "roll": ((0.06, 0.2 + tq * math.tan(0.3)), 1.0),
+        "pitch": ((0.1, 0.5 * math.cos(0.1) - 0.4 * math.sin(0.1)), 2.0),
+        "yaw": ((6.2 - 2 * math.pi, tq / math.cos(0.3)), 0.3),
+    }
+    for ch, ((e, edot), u) in expect.items():
+        x, y = s[ch]
+        assert x.shape == (1, 2) and y.tolist() == [u]
+        assert x[0, 0] == pytest.approx(e, abs=1e-12) and x[0, 1] == pytest.approx(edot, abs=1e-12)
+    with pytest.raises(ValueError, match=r"lacks the columns \['U4'\]"):
+        training.telemetry_samples({k: v for k, v in tel.items() if k != "U4"})
+
+
+def test_points_become_valid_scenarios_with_their_start_states():
+    _, points, _ = training.load_points(SMOKE)
+    runs = training.training_runs(points, training.TrainingSettings(batch=4))
+    assert [r.scenario["name"] for r in runs] == ["train_points0", "train_points1", "train_leg005"]
+    first = parse_scenario(runs[0].scenario)
+    # point 3: a 2 m step north with a yaw step to 0.6 rad: the plant starts 2 m south, heading 0
+    v = first.team[3]
+    assert v.position == (0.0, 3 * training.GRID_SPACING, -10.0) and v.yaw == 0.6
+    assert v.initial.offset == (-2.0, 0.0, 0.0) and v.initial.euler == (0.0, 0.0, 0.0)
+    assert first.team[0].initial.euler == (0.3, -0.2, 0.0) and first.team[0].initial.rates == (0.0, 0.0, 0.5)
+    assert first.path.start_time == first.duration == 2.0  # the leader holds: every slot is fixed
+    assert first.formation.offsets[2] == (0.0, 3 * training.GRID_SPACING, 0.0)
+    # the gateway starts the plant in that state
+    table = gateway_configs(first, 0)[0]["vehicle"][3]
+    assert table["initial"]["position"] == [-2.0, 3 * training.GRID_SPACING, -10.0]
+    assert table["initial"]["euler"] == [0.0, 0.0, 0.0]
+    assert gateway_configs(first, 0)[0]["vehicle"][0]["initial"]["rates"] == [0.0, 0.0, 0.5]
+    leg = parse_scenario(runs[2].scenario)
+    assert [t.role for t in leg.team] == ["leader", "follower"] and leg.path.waypoints == ((10.0, 0.0),)
+    assert runs[2].vehicles == ((1, "p005", 5, 2.0), (2, "p005f1", 5, 2.0))
+    assert sorted(i for r in runs for _, _, i, _ in r.vehicles) == [0, 1, 2, 3, 4, 5, 5, 6]
+
+
 @pytest.mark.parametrize(
     "text, match",
     [
+        ("[[point]]\nkind='hold'\nduration=1.0\ninitial={x0=1.0}\n", r"unknown keys \['x0'\].*placed by the pipeline"),
+        ("[[point]]\nkind='leg'\nduration=1.0\nwaypoints=[[1.0, 2.0, 0.5]]\n", r"waypoints\[0\] must be a list of 2"),
+        ("[[point]]\nkind='leg'\nduration=1.0\nspeed=3.0\nwaypoints=[[9.0, 0.0]]\n", r"point\[0\].speed 3.0 m/s exceeds"),
+        ("[[point]]\nkind='hold'\nduration=1.0\nfollowers=[[1.0, 0.0]]\n", r"followers applies only to kind 'leg'"),
+        ("[[point]]\nkind='hold'\nduration=1.0\nyaw=4.0\n", r"point\[0\].yaw must be in \[-pi, pi\]"),
         ("[[point]]\nname='a'\nkind='flip'\nduration=1.0\n", r"point\[0\].kind must be one of"),
         ("[[point]]\nkind='hold'\nduration=-1.0\n", r"point\[0\].duration must be > 0"),
         ("[[point]]\nkind='hold'\nduration=1.0\ninitial={phi=0.1}\n", r"point\[0\].initial: unknown keys \['phi'\]"),
