@@ -315,6 +315,21 @@ class TeamPlanner:
         return True
 
     @property
+    def last_time(self) -> float:
+        """Time [s] of the last :meth:`update` (0 before the first)."""
+        return 0.0 if self._t_prev is None else self._t_prev
+
+    @property
+    def leader_target(self) -> np.ndarray | None:
+        """Where a commanded leader is flying to (NED [m]; its path point when rejoining), else None."""
+        return None if self._cmd is None else self._cmd_target.copy()
+
+    @property
+    def rejoining(self) -> bool:
+        """A commanded leader is flying back to its path (:meth:`resume_path`)."""
+        return self._rejoining
+
+    @property
     def shape(self) -> str:
         """The cruise shape now: ``triangle`` (rigid offsets) or ``line``."""
         return "line" if self._cruise_line else "triangle"

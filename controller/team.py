@@ -320,6 +320,8 @@ class ScenarioCommands:
         return refuse
 
 
+#: wall time [s] between two reads of a ground-station link (its fastest stream is 200 Hz)
+GROUND_IO_PERIOD = 0.002
 #: environment variables of the ground-station signing (kept out of the results folder's files)
 SIGNING_KEY_ENV = "QUADCOSIM_SIGNING_KEY"
 REQUIRE_SIGNING_ENV = "QUADCOSIM_REQUIRE_SIGNING"
@@ -351,7 +353,7 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
     """
     from quadcosim.hil import euler_to_quaternion
 
-    from .gcs.fleet import TeamCommander, team_parameters
+    from .gcs.fleet import TeamCommander, preload_path_mission, team_parameters
     from .gcs.px4_modes import AutoSubMode, MainMode
     from .gcs.vehicle_api import LandedState, VehicleSnapshot
     from .groundlink import GroundLink
@@ -372,9 +374,11 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
             else:
                 commands = team.leader_commands() if i == team.leader else team.follower_commands(i + 1)
             link = GroundLink(i + 1, commands, offset, signing_key=key, require_signing=require)
+            links.append(link)
             for row in rows:
                 link.register_param(row)
-            links.append(link)
+            if team is not None and i == team.leader:
+                preload_path_mission(link, team, scenario)
     except OSError:
         for link in links:
             link.close()
@@ -383,10 +387,16 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
     wmax = [nominal_params(v.vehicle).omega_max for v in scenario.team]
     no_rotors = np.zeros(4)
 
+    next_io = [0.0] * len(links)
+
     def hook(i: int, state: VehicleState, out: CascadeOutput, armed: bool, mode: str) -> None:
-        link = links[i]
         if team is not None:
             team.step(i, state.t, state.position, state.velocity)
+        now = time.monotonic()
+        if now < next_io[i]:
+            return  # the sockets are read at most every GROUND_IO_PERIOD of wall time
+        next_io[i] = now + GROUND_IO_PERIOD
+        link = links[i]
         link.poll()
         if not link.due():
             return

@@ -5,6 +5,8 @@ Pieces, one job each:
 - :mod:`.vehicle_api` — the boundary to the controller process (``VehicleSnapshot`` in,
   ``VehicleCommands`` out);
 - :mod:`.commanded` — PX4-like mode logic, a ready ``VehicleCommands`` giving position targets;
+- :mod:`.fleet` — the team's commands: the leader's mode logic drives the team planner,
+  followers keep the formation (and refuse flight commands), team parameters;
 - :mod:`.px4_modes` — PX4's custom-mode encoding of flight modes in ``HEARTBEAT``;
 - :mod:`.geodesy` — flat-earth conversion between local NED and WGS-84 about the origin;
 - :mod:`.battery` — the energy model behind ``BATTERY_STATUS``;

@@ -19,7 +19,9 @@ Decisions (PX4 semantics where the team allows them):
   flight is its slot about the leader. Arming a follower of an armed team is accepted (it
   is armed already, as PX4 answers). The formation commands (start, stop, shape) act on the
   team from any vehicle.
-- While the scenario flies the leader, it reports PX4's AUTO.MISSION (the path is its mission).
+- While the scenario flies the leader, it reports PX4's AUTO.MISSION: the path's corners are
+  the leader's mission (:func:`preload_path_mission`), which a ground station downloads and
+  may replace; a mission started from a ground station is flown by the mode logic.
 
 Units: local NED [m] in the team's world frame, times in simulation seconds.
 """
@@ -31,7 +33,11 @@ from dataclasses import replace
 
 import numpy as np
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from .commanded import CommandedVehicle
+from .geodesy import ned_to_geodetic
+from .mission import RawItem, to_mission_item
 from .params import Parameter, ParamKind
 from .px4_modes import AutoSubMode, MainMode
 from .vehicle_api import LandedState, ManualInput, MissionItem, OffboardSetpoint, Outcome
@@ -66,6 +72,8 @@ class TeamCommander:
         self.positions = [np.array(v.position, dtype=float) for v in scenario.team]
         self.velocities = [np.zeros(3) for _ in scenario.team]
         self._disarm_followers = False
+        #: the leader's mission is the scenario's path (no ground station has replaced it)
+        self.path_mission = False
 
     # --- state ----------------------------------------------------------------------------
     @property
@@ -205,8 +213,9 @@ class LeaderCommands:
         return self._via_pilot(self.pilot.return_to_launch)
 
     def set_mode(self, main: int, sub: int) -> Outcome:
-        if main == MainMode.AUTO and sub == AutoSubMode.MISSION and not self.pilot.mission and not self.team.commanded:
-            return Outcome.ok()  # the scenario's path is the mission being flown
+        if main == MainMode.AUTO and sub == AutoSubMode.MISSION and (self.team.path_mission or not self.pilot.mission):
+            # the scenario's path is the mission: flown already, or flown again from where it was left
+            return self.team.formation_start() if self.team.commanded else Outcome.ok()
         return self._via_pilot(self.pilot.set_mode, main, sub)
 
     def formation_start(self) -> Outcome:
@@ -228,9 +237,11 @@ class LeaderCommands:
         return self.pilot.manual_input(manual)
 
     def mission_set(self, items: list[MissionItem]) -> Outcome:
+        self.team.path_mission = False
         return self.pilot.mission_set(items)
 
     def mission_clear(self) -> Outcome:
+        self.team.path_mission = False
         return self.pilot.mission_clear()
 
     def mission_set_current(self, seq: int) -> Outcome:
@@ -280,12 +291,12 @@ def team_parameters(planner, cascades) -> list[Parameter]:
     """
 
     def shape_set(value: float) -> None:
-        refused = planner.set_formation(planner._t_prev or 0.0, SHAPES.get(int(value), str(value)))
+        refused = planner.set_formation(planner.last_time, SHAPES.get(int(value), str(value)))
         if refused:
             raise ValueError(refused)
 
     def spacing_set(value: float) -> None:
-        refused = planner.set_formation(planner._t_prev or 0.0, None, float(value))
+        refused = planner.set_formation(planner.last_time, None, float(value))
         if refused:
             raise ValueError(refused)
 
@@ -345,3 +356,28 @@ def team_parameters(planner, cascades) -> list[Parameter]:
             rows.append(Parameter(name, get, set_, ParamKind.FLOAT, 0.1, 10.0, "m/s",
                                   f"outer loop {what} velocity limit of every vehicle"))
     return rows
+
+
+def preload_path_mission(link, team: TeamCommander, scenario) -> int:
+    """Make the scenario path's corners the leader's mission (what a ground station downloads).
+
+    Waypoints in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` at the formation altitude above home;
+    returns their number.
+    """
+    from quadcosim.controller.path import straight_points
+
+    cfg = scenario.path
+    start = scenario.team[team.leader].position[:2]
+    points = straight_points(start, cfg.heading, cfg.length) if cfg.kind == "straight" else [tuple(start), *cfg.waypoints]
+    origin = (scenario.home.lat, scenario.home.lon, scenario.home.alt)
+    altitude = float(scenario.formation.altitude)
+    raws = []
+    for north, east in points:
+        lat, lon, _ = ned_to_geodetic([float(north), float(east), 0.0], origin)
+        raws.append(RawItem(len(raws), mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                            0.0, 0.0, 0.0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), altitude))
+    link.mission.items = raws
+    link.mission.origin, link.mission.home_alt = origin, origin[2]
+    team.pilot.mission = [to_mission_item(r, origin, origin[2]) for r in raws]
+    team.path_mission = True
+    return len(raws)

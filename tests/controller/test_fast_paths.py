@@ -1,0 +1,44 @@
+"""The float-only fast paths the controller process flies with equal the checked object paths exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadcosim.controller.mixer import mix, mix_plus_values
+from quadcosim.controller.params import NominalParams
+from quadcosim.controller.team import build_cascade
+from quadcosim.controller.types import PositionReference, VehicleState
+
+
+@pytest.mark.parametrize("inner", ["anfis", "backstepping"])
+@pytest.mark.parametrize("divisor", [1, 3])
+def test_cascade_step_values_equals_step_bit_for_bit(inner: str, divisor: int) -> None:
+    rng = np.random.default_rng(3)
+    a = build_cascade("os4", inner)
+    b = build_cascade("os4", inner)
+    a.outer_divisor = b.outer_divisor = divisor
+    for k in range(1500):
+        tilt = 0.3 if k % 7 else 1.2  # now and then far outside the training range
+        s = VehicleState(k * 0.004, rng.normal(0, 5, 3), rng.normal(0, 2, 3), rng.normal(0, tilt, 3), rng.normal(0, 1, 3))
+        acc = 0.05 if k % 50 else 1.0
+        r = PositionReference(rng.normal(0, 5, 3), rng.normal(0, 2, 3), rng.normal(0, acc, 3), float(rng.normal(0, 1)), float(rng.normal(0, 0.1)))
+        o = a.step(s, r, 0.004)
+        v = b.step_values(s, r, 0.004)
+        expected = (*o.attitude_ref.euler.tolist(), o.commands.U1, o.commands.U2, o.commands.U3, o.commands.U4, *o.omega.tolist())
+        assert repr(v) == repr(expected), f"step {k}"
+        assert a.position.integral == b.position.integral
+
+
+def test_mix_plus_values_equals_mix_including_saturation() -> None:
+    rng = np.random.default_rng(4)
+    p = NominalParams()
+    scaled = 0
+    for _ in range(20000):
+        u = rng.normal(0, 1, 4) * (10.0 ** rng.integers(-3, 2)) + np.array([p.m * p.g * rng.uniform(-0.5, 5), 0, 0, 0])
+        u = [float(x) for x in u]
+        m = mix(*u, p)
+        scaled += m.roll_clipped
+        expected = (*m.omega.tolist(), m.thrust_clipped, m.roll_clipped, m.pitch_clipped, m.yaw_clipped)
+        assert repr(mix_plus_values(*u, p)) == repr(expected)
+    assert scaled > 1000  # the saturated branch was exercised
