@@ -14,7 +14,12 @@ Real time
     Every vehicle steps when the wall clock says so (``dt / speed`` wall seconds a step, from
     the moment every vehicle's autopilot has connected once) on its latest command; if no
     valid answer came for ``hold_time`` seconds the motors are cut (and it says so) until
-    answers resume.
+    answers resume. A control channel (``control_fd``, see :mod:`.control`) pauses, resumes
+    and changes the speed while it runs.
+Idle work
+    Telemetry rows are held as numbers and formatted into the CSV a couple of rows at a time
+    whenever no autopilot is waiting (or when the batch is full, and at exit), so the
+    formatting does not sit between an answer and the next frames.
 
 An autopilot that disconnects is waited for: the next one to connect gets the current sensor
 frames and the run goes on. A second connection replaces the first. Output that the autopilot
@@ -28,7 +33,9 @@ Ready signal
     on stdout as one line ``QUADCOSIM_GATEWAY_READY {json}``.
 Exit
     Counters of every vehicle are logged (and written to ``summary_file`` as JSON) on every
-    exit, including errors.
+    exit, including errors. Autopilot connections are closed gracefully: queued frames sent,
+    our side shut down, the autopilot's unread bytes drained until it closes (at most
+    ``_CLOSE_DRAIN`` s), then closed, so the connection ends without a reset.
 """
 
 from __future__ import annotations

@@ -46,7 +46,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from quadcosim import ports, results
+from quadcosim.gateway.control import MAX_SPEED
 from quadcosim.scenario import Scenario, dump_scenario, load_scenario, replace_in
+
+#: slowest real-time speed the terminal keys go down to [sim s per wall s]
+MIN_SPEED = 1.0 / 1024.0
 
 log = logging.getLogger(__name__)
 
@@ -155,9 +159,7 @@ def gateway_configs(scenario: Scenario, offset: int, processes: int = 1, realtim
 
 def traffic_port(offset: int) -> int:
     """UDP port where the team hears the obstacles' broadcasts."""
-    from quadcosim.controller.team import TRAFFIC_BASE
-
-    return TRAFFIC_BASE + offset
+    return ports.traffic_port(offset)
 
 
 def resolve_offset(port_offset: int | str | None, scenario: Scenario) -> int:
@@ -167,17 +169,7 @@ def resolve_offset(port_offset: int | str | None, scenario: Scenario) -> int:
             raise ValueError(f"--port-offset must be >= 0 or 'auto', got {port_offset}")
         return port_offset
     if port_offset in (None, "auto"):
-        import socket
-
-        for _ in range(50):
-            offset = ports.free_offset(len(scenario.vehicles))
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                try:
-                    s.bind(("127.0.0.1", traffic_port(offset)))
-                except OSError:
-                    continue
-            return offset
-        raise RuntimeError("no port offset found under which every port of the run is free")
+        return ports.free_offset(len(scenario.vehicles))  # the traffic port included
     raise ValueError(f"--port-offset must be an integer >= 0 or 'auto', got {port_offset!r}")
 
 
@@ -546,10 +538,10 @@ def _supervise(sc: Scenario, procs, gateways, controller_p, pilots, status_file:
                     paused = not paused
                     cmd = "pause" if paused else "resume"
                 elif ch == "+":
-                    speed *= 2.0
+                    speed = min(speed * 2.0, MAX_SPEED)
                     cmd = f"speed {speed:g}"
                 elif ch == "-":
-                    speed /= 2.0
+                    speed = max(speed / 2.0, MIN_SPEED)
                     cmd = f"speed {speed:g}"
                 if cmd:
                     for g in gateways:

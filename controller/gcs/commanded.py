@@ -276,10 +276,11 @@ class CommandedVehicle:
             step = self.manual_speed * dt
             self.target = self.target + step * np.array([
                 fwd * math.cos(psi) - right * math.sin(psi), fwd * math.sin(psi) + right * math.cos(psi), -climb])
-        if self.landed == LandedState.TAKEOFF and abs(self.position[2] - self.target[2]) < TAKEOFF_TOLERANCE:
-            self.landed = LandedState.IN_AIR
+        if abs(self.position[2] - self.target[2]) < TAKEOFF_TOLERANCE:
+            if self.landed == LandedState.TAKEOFF:
+                self.landed = LandedState.IN_AIR
             if (self.main, self.sub) == (MainMode.AUTO, AutoSubMode.TAKEOFF):
-                self._hold()
+                self._hold()  # also a take-off commanded in the air ends at its altitude
         if self.landed == LandedState.LANDING and self.position[2] > self.home[2] - LANDED_HEIGHT \
                 and abs(self.velocity[2]) < LANDED_SPEED:
             self.landed = LandedState.ON_GROUND

@@ -137,7 +137,7 @@ def test_land_disarms_the_leader_then_each_follower_on_the_ground(scenario):
     assert leader.disarm(False).result == mavlink.MAV_RESULT_DENIED  # in air
     assert leader.land().accepted and planner.commanded
     assert team.snapshot_fields(0)["landed_state"] == LandedState.LANDING
-    assert planner._cmd_target[2] == 0.0  # down to the ground under the leader
+    assert planner.leader_target[2] == 0.0  # down to the ground under the leader
 
     def down(t, refs, ps):  # the leader is on the ground at once, the followers 2 s later
         out = [r.position.copy() for r in refs]
@@ -153,7 +153,7 @@ def test_land_disarms_the_leader_then_each_follower_on_the_ground(scenario):
     assert [team.snapshot_fields(i)["landed_state"] for i in range(3)] == [LandedState.ON_GROUND] * 3
     assert leader.arm(False).accepted and planner.armed == [True, True, True]
     assert leader.takeoff(4.0).accepted
-    assert planner._cmd_target[2] == pytest.approx(-4.0)
+    assert planner.leader_target[2] == pytest.approx(-4.0)
     assert leader.disarm(True).accepted and planner.armed == [False] * 3  # forced, as PX4 param2 21196
 
 
@@ -161,10 +161,10 @@ def test_joystick_moves_the_leader_target(scenario):
     planner, team, leader, _ = _team(scenario)
     t = _fly(planner, team, 0.0, 0.5, lambda t, refs, ps: [r.position.copy() for r in refs])
     assert leader.set_mode(MainMode.POSCTL, 0).accepted
-    start = planner._cmd_target.copy()
+    start = planner.leader_target.copy()
     assert leader.manual_input(ManualInput(pitch=1.0, roll=0.0, throttle=0.5, yaw=0.0)).accepted
     _fly(planner, team, t + DT, t + 1.0, lambda t, refs, ps: ps)
-    moved = planner._cmd_target - start
+    moved = planner.leader_target - start
     assert moved[0] == pytest.approx(team.pilot.manual_speed * 1.0, rel=0.02) and abs(moved[1]) < 1e-9
     assert team.snapshot_fields(1)["main_mode"] == MainMode.POSCTL  # followers show the team's mode
     assert leader.set_mode(MainMode.AUTO, AutoSubMode.LOITER).accepted
@@ -177,3 +177,26 @@ def test_scenario_flies_until_a_command(scenario):
     assert leader.set_mode(MainMode.AUTO, AutoSubMode.MISSION).accepted and not planner.commanded
     assert leader.arm(False).accepted and not planner.commanded  # armed already: nothing changes
     assert leader.formation_start().accepted and not planner.commanded
+
+
+def test_the_path_is_the_leaders_mission(scenario, port_offset):
+    from quadcosim.controller.gcs.fleet import preload_path_mission
+    from quadcosim.controller.groundlink import GroundLink
+
+    planner, team, leader, _ = _team(scenario)
+    with GroundLink(1, leader, port_offset) as link:
+        assert preload_path_mission(link, team, scenario) == 2 and link.mission.count == 2
+        assert team.pilot.mission[1].position == pytest.approx([75.0, 0.0, -10.0], abs=0.02)  # 75 m north at 10 m
+        assert leader.set_mode(MainMode.AUTO, AutoSubMode.MISSION).accepted and not planner.commanded
+        assert leader.land().accepted and planner.commanded
+        assert leader.set_mode(MainMode.AUTO, AutoSubMode.MISSION).accepted  # back to the path
+        assert planner.rejoining and team.pilot.sub == AutoSubMode.MISSION
+
+
+def test_takeoff_in_the_air_climbs_then_holds(scenario):
+    planner, team, leader, _ = _team(scenario)
+    t = _fly(planner, team, 0.0, 0.5, lambda t, refs, ps: [r.position.copy() for r in refs])
+    assert leader.takeoff(12.0).accepted and team.pilot.sub == AutoSubMode.TAKEOFF
+    assert planner.leader_target[2] == pytest.approx(-12.0)
+    _fly(planner, team, t + DT, t + 6.0, lambda t, refs, ps: [r.position.copy() for r in refs])
+    assert team.snapshot_fields(0)["sub_mode"] == AutoSubMode.LOITER and planner.leader_target[2] == pytest.approx(-12.0, abs=0.1)

@@ -241,6 +241,9 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
             items.append(MissionItem(latitude_deg=glat, longitude_deg=glon, relative_altitude_m=3.0, speed_m_s=1.5,
                                      is_fly_through=True, acceptance_radius_m=0.3))  # fmt: skip
         mission = Mission(leader)
+        path = mission.download_mission().mission_items  # the scenario's path is the mission at first
+        assert [round(i.relative_altitude_m, 3) for i in path] == [3.0, 3.0]
+        assert path[1].latitude_deg == pytest.approx(ned_to_geodetic([200.0, 0.0, 0.0], DEFAULT_ORIGIN)[0], abs=1e-7)
         mission.upload_mission(MissionPlan(items))
         assert len(mission.download_mission().mission_items) == 2
         mission.start_mission()
@@ -250,8 +253,36 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
         assert math.dist(ned(tel)[:2], goals[-1]) < 0.35
         eventually(lambda: in_formation(tels, [(-a, a), (-a, -a)], 0.5), 30.0, "triangle after the mission")
 
-        # land again: landed state on the ground
-        action.land()
+        # the joystick flies the leader (position mode); the followers keep the triangle
+        assert command(lead_pm, 1, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 3.0, 0.0).result == mavlink.MAV_RESULT_ACCEPTED
+        n2 = ned(tel)[0]
+        stick_end = time.monotonic() + 2.0
+        while time.monotonic() < stick_end:
+            lead_pm.mav.manual_control_send(1, 800, 0, 500, 0, 0)  # forward stick, throttle centred
+            time.sleep(0.05)
+        wait_msg(lead_pm, "STATUSTEXT", 5.0, lambda m: "manual control lost" in m.text, sysid=1)
+        eventually(lambda: ned(tel)[0] > n2 + 1.0, 30.0, "joystick flight north")
+        assert abs(ned(tel)[2] + 3.0) < 0.3
+        eventually(lambda: in_formation(tels, [(-a, a), (-a, -a)], 0.5), 30.0, "triangle after the joystick")
+
+        # offboard from pymavlink, then the stream stops: hold, then land (COM_OBL_LAND_T shortened)
+        lead_pm.mav.param_set_send(1, 1, b"COM_OBL_LAND_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        assert wait_msg(lead_pm, "PARAM_VALUE", 5.0, lambda m: m.param_id == "COM_OBL_LAND_T", 1).param_value == 1.0
+        goal = ned(tel)
+
+        def stream(seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                lead_pm.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0xDF8,
+                                                               goal[0] + 1.0, goal[1], goal[2], 0, 0, 0, 0, 0, 0, 0, 0)
+                time.sleep(0.05)
+
+        stream(0.5)
+        assert command(lead_pm, 1, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0).result == mavlink.MAV_RESULT_ACCEPTED
+        stream(1.0)
+        wait_msg(lead_pm, "STATUSTEXT", 10.0, lambda m: "lost: holding" in m.text, sysid=1)
+        wait_msg(lead_pm, "STATUSTEXT", 10.0, lambda m: "lost: landing" in m.text, sysid=1)
+        # landed state on the ground, and disarmed
         eventually(lambda: tel.landed_state() == LandedState.ON_GROUND and not tel.armed(), 60.0, "leader landed")
         assert fleet.proc.poll() is None, fleet.output()  # the run survived all of it
     finally:

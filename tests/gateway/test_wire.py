@@ -1,0 +1,48 @@
+"""The gateway's fast frame paths agree byte for byte with quadcosim.hil (itself checked against pymavlink)."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from quadcosim import hil
+from quadcosim.gateway.plant import OUTPUT_INDEX, OUTPUT_NAMES
+from quadcosim.gateway.wire import FrameEncoder, single_actuator_frame
+from quadcosim.geo import Home
+
+_f = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False) | st.sampled_from([0.0, -0.0, 0.5, -0.5, 1e6, -1e6, math.nan])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_f, min_size=len(OUTPUT_NAMES), max_size=len(OUTPUT_NAMES)), st.lists(_f, min_size=13, max_size=13),
+       st.integers(0, 2**40), st.integers(0, 255))
+def test_fast_sensor_and_state_frames_equal_hil_encoders(out, values, t_us, seq):
+    home = Home(47.0, 179.9999, 400.0)  # east of here longitude wraps
+    ref, fast = hil.Encoder(3, 200), hil.Encoder(3, 200)
+    ref.seq = fast.seq = seq
+    enc = FrameEncoder(fast, home)
+    i = OUTPUT_INDEX
+    pick = lambda *names: [out[i[n]] for n in names]  # noqa: E731
+    assert enc.sensor(t_us, values, 0x1FFF) == hil.encode_hil_sensor_values(ref, t_us, values, 0x1FFF)
+    assert enc.state(t_us, out) == hil.encode_hil_state_values(
+        ref, t_us, pick("qw", "qx", "qy", "qz"), pick("p", "q", "r"), pick("x", "y", "z"), pick("vx", "vy", "vz"),
+        pick("acc_x", "acc_y", "acc_z"), home)
+    assert fast.seq == ref.seq == (seq + 2) & 0xFF
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(width=32), min_size=4, max_size=16), st.integers(0, 2**63), st.booleans())
+def test_single_actuator_frame_matches_the_parser(controls, t_us, armed):
+    frame = hil.encode_hil_actuator_controls(hil.Encoder(2, 1), t_us, controls, armed=armed)
+    parsed = hil.FrameParser(accept_sysid=2).feed(frame)
+    assert single_actuator_frame(frame, 2) == parsed[0].payload
+    assert single_actuator_frame(frame, 3) is None  # another system: the parser decides
+    assert single_actuator_frame(frame[:-1], 2) is None  # truncated
+    assert single_actuator_frame(frame + frame, 2) is None  # two frames
+    bad = bytearray(frame)
+    bad[12] ^= 0x40
+    assert single_actuator_frame(bytes(bad), 2) is None  # bad CRC
+    hb = hil.encode_heartbeat(hil.Encoder(2, 1), hil.autopilot_heartbeat(True))
+    assert single_actuator_frame(hb, 2) is None  # another message
