@@ -24,6 +24,7 @@ from pathlib import Path
 
 from .anfis import AnfisModel
 from .fis_io import FisFile, load_json
+from .kinematics import euler_rates
 from .params import NominalParams
 from .types import AttitudeReference, VehicleState
 
@@ -206,12 +207,10 @@ class AnfisAttitudeController:
         The inputs must be finite (not checked). Raises ValueError if a system's output is not
         finite (a degenerate system).
         """
-        sphi, cphi = math.sin(phi), math.cos(phi)
-        ctheta = math.cos(theta)
-        tq = q * sphi + r * cphi
-        u2 = self._roll_fast(phi - phi_d, p + tq * math.tan(theta) - dphi_d)
-        u3 = self._pitch_fast(theta - theta_d, q * cphi - r * sphi - dtheta_d)
-        u4 = self._yaw_fast((psi - psi_d + _PI) % _TWO_PI - _PI, tq / ctheta - dpsi_d)
+        dphi, dtheta, dpsi = euler_rates(phi, theta, p, q, r)
+        u2 = self._roll_fast(phi - phi_d, dphi - dphi_d)
+        u3 = self._pitch_fast(theta - theta_d, dtheta - dtheta_d)
+        u4 = self._yaw_fast((psi - psi_d + _PI) % _TWO_PI - _PI, dpsi - dpsi_d)
         l2, l3, l4 = self.limits
         if not (-l2 <= u2 <= l2 and -l3 <= u3 <= l3 and -l4 <= u4 <= l4):
             u2, u3, u4 = self._limit(u2, u3, u4)

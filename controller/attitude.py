@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass
 
 from .backstepping import ReducedModel, shape_problem, wrap_angle
+from .kinematics import euler_rates
 from .params import NominalParams
 from .types import AttitudeReference, VehicleState
 
@@ -61,25 +62,6 @@ class AttitudeGains:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"AttitudeGains.{name} must be finite and > 0 [1/s], got {value!r}")
-
-
-def euler_rates(phi: float, theta: float, p: float, q: float, r: float) -> tuple[float, float, float]:
-    """(φ̇, θ̇, ψ̇) [rad/s] from body rates (p, q, r) [rad/s], ZYX kinematics (scalar version)."""
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    ctheta = math.cos(theta)
-    tq = q * sphi + r * cphi
-    return p + tq * math.tan(theta), q * cphi - r * sphi, tq / ctheta
-
-
-def body_rates(phi: float, theta: float, dphi: float, dtheta: float, dpsi: float) -> tuple[float, float, float]:
-    """(p, q, r) [rad/s] from Euler rates, the inverse of :func:`euler_rates`."""
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    stheta, ctheta = math.sin(theta), math.cos(theta)
-    return (
-        dphi - stheta * dpsi,
-        cphi * dtheta + sphi * ctheta * dpsi,
-        -sphi * dtheta + cphi * ctheta * dpsi,
-    )
 
 
 def attitude_errors(

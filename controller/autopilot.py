@@ -61,16 +61,11 @@ def state_from_payload(payload: bytes, home: Home) -> VehicleState:
     """
     v = _STATE.unpack(payload)
     x, y, z = geodetic_to_ned(v[8] * 1e-7, v[9] * 1e-7, v[10] * 1e-3, home)
-    w, qx, qy, qz = v[1], v[2], v[3], v[4]
-    phi = math.atan2(2.0 * (w * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    sp = 2.0 * (w * qy - qz * qx)
-    theta = math.asin(1.0 if sp > 1.0 else -1.0 if sp < -1.0 else sp)
-    psi = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     return VehicleState(
         v[0] * 1e-6,
         np.array((x, y, z)),
         np.array((v[11] * 0.01, v[12] * 0.01, v[13] * 0.01)),
-        np.array((phi, theta, psi)),
+        np.array(hil.euler_of_quaternion(v[1], v[2], v[3], v[4])),
         np.array((v[5], v[6], v[7])),
     )
 
@@ -343,15 +338,7 @@ class HilClient:
             values.append(u)
         t_us = self.time_usec
         frame = hil.encode_hil_actuator_controls(self.encoder, t_us, values, armed=armed, lockstep=lockstep)
-        if t_us >= self._hb_next:
-            self._hb_next = (t_us // HEARTBEAT_PERIOD_USEC + 1) * HEARTBEAT_PERIOD_USEC
-            frame += hil.encode_heartbeat(self.encoder, hil.autopilot_heartbeat(armed))
-            self.counters["heartbeats_sent"] += 1
-        self._last_answer = frame
-        self._answered_usec = t_us
-        self._pending_repeat = False
-        self.counters["answers"] += 1
-        self._send(frame)
+        self._send(self._answer(frame, t_us, armed))
 
     def send_rotor_speeds(
         self, w1: float, w2: float, w3: float, w4: float, omega_max: float, armed: bool = True, lockstep: bool = True
@@ -376,15 +363,7 @@ class HilClient:
         t_us = self.time_usec
         mode = hil.MODE_FLAG_HIL_ENABLED | (hil.MODE_FLAG_SAFETY_ARMED if armed else 0)
         payload = _ACTUATORS.pack(t_us, hil.FLAG_LOCKSTEP if lockstep else 0, u1, u2, u3, u4, *_TWELVE_ZEROS, mode)
-        frame = self.encoder.frame(hil.MSG_HIL_ACTUATOR_CONTROLS, payload)
-        if t_us >= self._hb_next:
-            self._hb_next = (t_us // HEARTBEAT_PERIOD_USEC + 1) * HEARTBEAT_PERIOD_USEC
-            frame += hil.encode_heartbeat(self.encoder, hil.autopilot_heartbeat(armed))
-            self.counters["heartbeats_sent"] += 1
-        self._last_answer = frame
-        self._answered_usec = t_us
-        self._pending_repeat = False
-        self.counters["answers"] += 1
+        frame = self._answer(self.encoder.frame(hil.MSG_HIL_ACTUATOR_CONTROLS, payload), t_us, armed)
         sock = self.sock
         if sock is not None:
             try:
@@ -395,6 +374,19 @@ class HilClient:
                 return
             frame = frame[n:]
         self._send(frame)
+
+    def _answer(self, frame: bytes, t_us: int, armed: bool) -> bytes:
+        """Record ``frame`` as the answer to the frame set at ``t_us`` [µs]; returns it with a
+        heartbeat appended when one is due."""
+        if t_us >= self._hb_next:
+            self._hb_next = (t_us // HEARTBEAT_PERIOD_USEC + 1) * HEARTBEAT_PERIOD_USEC
+            frame += hil.encode_heartbeat(self.encoder, hil.autopilot_heartbeat(armed))
+            self.counters["heartbeats_sent"] += 1
+        self._last_answer = frame
+        self._answered_usec = t_us
+        self._pending_repeat = False
+        self.counters["answers"] += 1
+        return frame
 
     def _send(self, data: bytes) -> None:
         sock = self.sock

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .backstepping import shape_problem
+from .anfis_controller import AnfisAttitudeController
 from .attitude import BacksteppingAttitude
+from .backstepping import shape_problem
 from .mixer import MixerOutput, mix, mix_plus_values
 from .params import NominalParams
 from .position import PositionController
@@ -44,14 +45,8 @@ class CascadeOutput:
 
 
 #: inner loops whose ``law(φ, θ, ψ, p, q, r, φ_d, θ_d, ψ_d, φ̇_d, θ̇_d, ψ̇_d)`` gives exactly what
-#: their ``__call__`` gives for finite inputs (ANFIS joins when it is importable)
-_FLOAT_LAWS: set[type] = {BacksteppingAttitude}
-try:
-    from .anfis_controller import AnfisAttitudeController
-
-    _FLOAT_LAWS.add(AnfisAttitudeController)
-except ImportError:  # pragma: no cover (the ANFIS part is optional)
-    pass
+#: their ``__call__`` gives for finite inputs
+_FLOAT_LAWS: frozenset[type] = frozenset({BacksteppingAttitude, AnfisAttitudeController})
 
 
 class Cascade:
@@ -209,26 +204,15 @@ def make_cascade(
     outer_divisor: int = 1,
 ) -> Cascade:
     """A cascade with the default outer loop and, unless given, the backstepping inner loop."""
-    from .attitude import BacksteppingAttitude
-
     p = params if params is not None else NominalParams()
     inner = attitude if attitude is not None else BacksteppingAttitude(p)
     return Cascade(p, PositionController(p), inner, outer_divisor)
 
 
 def inner_loops() -> dict[str, Callable[[NominalParams], AttitudeController]]:
-    """Every available ``AttitudeController`` implementation by name, as factories of the nominal parameters.
+    """Every ``AttitudeController`` implementation by name, as factories of the nominal parameters.
 
-    ``"backstepping"`` always; ``"anfis"`` when the ANFIS controller and its trained systems
-    are installed.
+    ``"anfis"`` loads the shipped trained systems (``controller/data``); a missing file raises
+    FileNotFoundError naming the command that trains it.
     """
-    from .attitude import BacksteppingAttitude
-
-    loops: dict = {"backstepping": BacksteppingAttitude}
-    try:
-        from .anfis_controller import AnfisAttitudeController, default_paths
-    except ImportError:
-        return loops
-    if all(path.exists() for path in default_paths()):
-        loops["anfis"] = lambda params: AnfisAttitudeController(params)
-    return loops
+    return {"backstepping": BacksteppingAttitude, "anfis": AnfisAttitudeController}

@@ -60,7 +60,7 @@ import numpy as np
 from quadcosim import ports
 from quadcosim.geo import Home
 
-from .autopilot import HilClient, LinkClosed, controls_from_omega
+from .autopilot import HilClient, LinkClosed
 from .cascade import Cascade, CascadeOutput
 from .params import NominalParams
 from .position import PositionController
@@ -70,8 +70,6 @@ from .types import VehicleState
 log = logging.getLogger(__name__)
 
 INNER_LOOPS = ("anfis", "backstepping")
-#: traffic (obstacle broadcast) port before the offset; outside every port of quadcosim.ports
-TRAFFIC_BASE = 14560
 
 
 @dataclass(frozen=True)
@@ -80,7 +78,7 @@ class RunConfig:
 
     scenario: str = "scenario.toml"
     port_offset: int = 0
-    traffic_port: int = TRAFFIC_BASE
+    traffic_port: int = ports.TRAFFIC_BASE
     controller: str = ""
     raw_dir: str = "raw"
     status_file: str = ".run/status.json"

@@ -21,6 +21,8 @@ from typing import Protocol
 
 import numpy as np
 
+from .kinematics import euler_rates
+
 
 def _vec3(values: object = (0.0, 0.0, 0.0)) -> np.ndarray:
     return np.asarray(values, dtype=float).reshape(3)
@@ -52,17 +54,9 @@ class VehicleState:
 
     def euler_rates(self) -> np.ndarray:
         """(φ̇, θ̇, ψ̇) [rad/s] from the body rates (ZYX kinematics; singular only at θ = ±90°)."""
-        phi, theta, _ = self.euler
-        p, q, r = self.rates
-        sphi, cphi = np.sin(phi), np.cos(phi)
-        ttheta, ctheta = np.tan(theta), np.cos(theta)
-        return np.array(
-            [
-                p + (q * sphi + r * cphi) * ttheta,
-                q * cphi - r * sphi,
-                (q * sphi + r * cphi) / ctheta,
-            ]
-        )
+        phi, theta, _ = self.euler.tolist()
+        p, q, r = self.rates.tolist()
+        return np.array(euler_rates(phi, theta, p, q, r))
 
     def check_finite(self) -> None:
         """Raise ValueError naming the first non-finite field."""

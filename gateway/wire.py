@@ -35,7 +35,7 @@ _IDX = (
     _I["x"], _I["y"], _I["z"], _I["vx"], _I["vy"], _I["vz"], _I["acc_x"], _I["acc_y"], _I["acc_z"],
 )  # fmt: skip
 
-_REVERSE = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+_REVERSE = hil.BIT_REVERSE
 _HEADER = struct.Struct("<BBBBBBHB")  # header after the start byte: len, incompat, compat, seq, sys, comp, msgid
 _SENSOR = hil.LAYOUTS[hil.MSG_HIL_SENSOR]
 _STATE = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION]
@@ -69,13 +69,7 @@ _EXTRA_STATE = _crc_extra_byte(hil.MSG_HIL_STATE_QUATERNION)
 _EXTRA_ACTUATOR = _crc_extra_byte(hil.MSG_HIL_ACTUATOR_CONTROLS)
 
 
-def _clamp_int(value: float, lo: int, hi: int) -> int:
-    """Nearest integer within [lo, hi], NaN → 0 (the rounding of quadcosim.hil)."""
-    if lo < value < hi:
-        return round(value)
-    if value != value:
-        return 0
-    return hi if value >= hi else lo
+_clamp_int = hil.clamp_int
 
 
 _I32_LO, _I32_HI = -(2**31), 2**31 - 1

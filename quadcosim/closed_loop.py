@@ -18,9 +18,7 @@ Example::
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Mapping
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +26,7 @@ import numpy as np
 
 from quadcosim.controller.cascade import Cascade
 from quadcosim.controller.types import PositionReference, VehicleState
+from quadcosim.vehicle import load_vehicle
 
 #: Columns of ``state``: position NED [m], velocity NED [m/s], Euler (φ, θ, ψ) [rad], body rates [rad/s].
 STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
@@ -43,31 +42,17 @@ DEFAULT_ALTITUDE = 10.0
 
 
 def vehicle_parameters(vehicle: str | Mapping[str, float]) -> dict[str, float]:
-    """Plant parameters of a vehicle: a mapping as given, or a vehicle definition by name.
+    """Plant parameters [SI, FMU names] of a vehicle: a mapping as given, or a vehicle definition.
 
-    A name is looked up as ``<name>.toml`` among the package's vehicle definitions
-    (``quadcosim.scenarios/vehicles``); its numeric entries, top level or in a ``[plant]`` or
-    ``[parameters]`` table, are FMU parameter names in SI. ``"os4"`` without such a file means
-    the FMU's defaults (which are the OS4 set).
+    A name or path is read by :func:`quadcosim.vehicle.load_vehicle` (``"os4"``,
+    ``"os4_icra2005"`` or a ``.toml`` file); an unknown one raises
+    :class:`quadcosim.vehicle.VehicleError` (a ValueError) listing the known names.
     """
     if isinstance(vehicle, Mapping):
         return {str(k): float(v) for k, v in vehicle.items()}
     if not isinstance(vehicle, str):
         raise TypeError(f"vehicle must be a name or a mapping of plant parameters, got {type(vehicle).__name__}")
-    try:
-        path = Path(str(resources.files("quadcosim.scenarios") / "vehicles" / f"{vehicle}.toml"))
-    except (ModuleNotFoundError, TypeError):  # pragma: no cover - package data missing
-        path = Path()
-    if path.is_file():
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-        table: dict[str, Any] = dict(data)
-        for key in ("plant", "parameters"):
-            if isinstance(data.get(key), Mapping):
-                table.update(data[key])
-        return {k: float(v) for k, v in table.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-    if vehicle == "os4":
-        return {}
-    raise ValueError(f"unknown vehicle {vehicle!r}: no file {path}; give a mapping of plant parameters instead")
+    return load_vehicle(vehicle)
 
 
 def _initial_parameters(initial: Mapping[str, float] | None, hover_omega: float) -> dict[str, float]:

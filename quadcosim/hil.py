@@ -78,7 +78,8 @@ _SIGNATURE_LEN = 13
 
 # -- CRC-16/MCRF4XX at C speed ------------------------------------------------------------------
 
-_REVERSE = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+#: every byte value with its bits in reverse order (a translation table)
+BIT_REVERSE = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
 
 def x25_crc(data: bytes | bytearray | memoryview, extra: int | None = None) -> int:
@@ -87,10 +88,10 @@ def x25_crc(data: bytes | bytearray | memoryview, extra: int | None = None) -> i
     The reflected CRC equals the bit-reversal of the plain CCITT CRC (poly 0x1021) computed on
     bit-reversed bytes with the (bit-reversed, hence unchanged) seed 0xFFFF.
     """
-    crc = binascii.crc_hqx(bytes(data).translate(_REVERSE), 0xFFFF)
+    crc = binascii.crc_hqx(bytes(data).translate(BIT_REVERSE), 0xFFFF)
     if extra is not None:
-        crc = binascii.crc_hqx(_REVERSE[extra : extra + 1], crc)
-    return (_REVERSE[crc & 0xFF] << 8) | _REVERSE[crc >> 8]
+        crc = binascii.crc_hqx(BIT_REVERSE[extra : extra + 1], crc)
+    return (BIT_REVERSE[crc & 0xFF] << 8) | BIT_REVERSE[crc >> 8]
 
 
 # -- the dialect table ------------------------------------------------------------------------
@@ -155,8 +156,8 @@ class Encoder:
         header = _HEADER_V2.pack(_STX_V2, len(stripped), 0, 0, self.seq, self.sysid, self.compid, msgid & 0xFFFF, msgid >> 16)
         self.seq = (self.seq + 1) & 0xFF
         body = header[1:] + stripped
-        crc = binascii.crc_hqx(body.translate(_REVERSE) + _REVERSE[_DIALECT[msgid].crc_extra : _DIALECT[msgid].crc_extra + 1], 0xFFFF)
-        return header[:1] + body + _CRC.pack((_REVERSE[crc & 0xFF] << 8) | _REVERSE[crc >> 8])
+        crc = binascii.crc_hqx(body.translate(BIT_REVERSE) + BIT_REVERSE[_DIALECT[msgid].crc_extra : _DIALECT[msgid].crc_extra + 1], 0xFFFF)
+        return header[:1] + body + _CRC.pack((BIT_REVERSE[crc & 0xFF] << 8) | BIT_REVERSE[crc >> 8])
 
 
 # -- SI messages ----------------------------------------------------------------------------------
@@ -349,13 +350,18 @@ class Heartbeat:
 # -- conversions ----------------------------------------------------------------------------------
 
 
-def quaternion_to_euler(q: Sequence[float] | np.ndarray) -> np.ndarray:
-    """(φ, θ, ψ) ZYX Euler angles [rad] of the body→NED quaternion ``q`` = (w, x, y, z)."""
-    w, x, y, z = (float(v) for v in q)
+def euler_of_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(φ, θ, ψ) ZYX Euler angles [rad] of the body→NED quaternion (w, x, y, z), on plain floats."""
     phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([phi, theta, psi])
+    return phi, theta, psi
+
+
+def quaternion_to_euler(q: Sequence[float] | np.ndarray) -> np.ndarray:
+    """(φ, θ, ψ) ZYX Euler angles [rad] of the body→NED quaternion ``q`` = (w, x, y, z)."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array(euler_of_quaternion(w, x, y, z))
 
 
 def euler_to_quaternion(phi: float, theta: float, psi: float) -> np.ndarray:
@@ -373,7 +379,7 @@ def euler_to_quaternion(phi: float, theta: float, psi: float) -> np.ndarray:
     )
 
 
-def _clamp_int(value: float, lo: int, hi: int) -> int:
+def clamp_int(value: float, lo: int, hi: int) -> int:
     """Nearest integer of ``value`` within [lo, hi] (NaN → 0)."""
     if lo < value < hi:
         return round(value)
@@ -441,15 +447,15 @@ def encode_hil_gps(enc: Encoder, g: GpsSample) -> bytes:
         yaw = 0
     payload = _HIL_GPS.pack(
         g.time_usec,
-        _clamp_int(g.lat * 1e7, -(2**31), 2**31 - 1),
-        _clamp_int(g.lon * 1e7, -(2**31), 2**31 - 1),
-        _clamp_int(g.alt * 1e3, -(2**31), 2**31 - 1),
+        clamp_int(g.lat * 1e7, -(2**31), 2**31 - 1),
+        clamp_int(g.lon * 1e7, -(2**31), 2**31 - 1),
+        clamp_int(g.alt * 1e3, -(2**31), 2**31 - 1),
         _u16_or_unknown(g.eph, 100.0),
         _u16_or_unknown(g.epv, 100.0),
         _u16_or_unknown(ground_speed, 100.0),
-        _clamp_int(vn * 100.0, -32768, 32767),
-        _clamp_int(ve * 100.0, -32768, 32767),
-        _clamp_int(vd * 100.0, -32768, 32767),
+        clamp_int(vn * 100.0, -32768, 32767),
+        clamp_int(ve * 100.0, -32768, 32767),
+        clamp_int(vd * 100.0, -32768, 32767),
         cog,
         g.fix_type,
         g.satellites_visible,
@@ -489,17 +495,17 @@ def encode_hil_state_values(
     k = 1000.0 / GRAVITY
     payload = _HIL_STATE_QUATERNION.pack(
         time_usec, qw, qx, qy, qz, rates[0], rates[1], rates[2],
-        _clamp_int(lat * 1e7, -(2**31), 2**31 - 1),
-        _clamp_int(lon * 1e7, -(2**31), 2**31 - 1),
-        _clamp_int(alt * 1e3, -(2**31), 2**31 - 1),
-        _clamp_int(velocity[0] * 100.0, -32768, 32767),
-        _clamp_int(velocity[1] * 100.0, -32768, 32767),
-        _clamp_int(velocity[2] * 100.0, -32768, 32767),
-        _clamp_int(ind_airspeed * 100.0, 0, 0xFFFF),
-        _clamp_int(true_airspeed * 100.0, 0, 0xFFFF),
-        _clamp_int(accel[0] * k, -32768, 32767),
-        _clamp_int(accel[1] * k, -32768, 32767),
-        _clamp_int(accel[2] * k, -32768, 32767),
+        clamp_int(lat * 1e7, -(2**31), 2**31 - 1),
+        clamp_int(lon * 1e7, -(2**31), 2**31 - 1),
+        clamp_int(alt * 1e3, -(2**31), 2**31 - 1),
+        clamp_int(velocity[0] * 100.0, -32768, 32767),
+        clamp_int(velocity[1] * 100.0, -32768, 32767),
+        clamp_int(velocity[2] * 100.0, -32768, 32767),
+        clamp_int(ind_airspeed * 100.0, 0, 0xFFFF),
+        clamp_int(true_airspeed * 100.0, 0, 0xFFFF),
+        clamp_int(accel[0] * k, -32768, 32767),
+        clamp_int(accel[1] * k, -32768, 32767),
+        clamp_int(accel[2] * k, -32768, 32767),
     )  # fmt: skip
     return enc.frame(MSG_HIL_STATE_QUATERNION, payload)
 
@@ -730,8 +736,8 @@ class FrameParser:
             return _NEED_MORE, total
         end = i + 10 + plen
         extra = info.crc_extra
-        crc = binascii.crc_hqx(buf[i + 1 : end].translate(_REVERSE) + _REVERSE[extra : extra + 1], 0xFFFF)
-        if (_REVERSE[crc & 0xFF] << 8) | _REVERSE[crc >> 8] != buf[end] | (buf[end + 1] << 8):
+        crc = binascii.crc_hqx(buf[i + 1 : end].translate(BIT_REVERSE) + BIT_REVERSE[extra : extra + 1], 0xFFFF)
+        if (BIT_REVERSE[crc & 0xFF] << 8) | BIT_REVERSE[crc >> 8] != buf[end] | (buf[end + 1] << 8):
             return _BAD_CRC, total
         return _OK, total
 

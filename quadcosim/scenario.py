@@ -25,6 +25,9 @@ from typing import Any
 
 import tomli_w
 
+from quadcosim.fmu.variables import PARAMETERS
+from quadcosim.vehicle import packaged_vehicles
+
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
@@ -41,17 +44,11 @@ DISTURBANCE_KINDS = ("impulse", "step")
 
 #: Initial-state parameters of the FMU: set from the scenario's start state, never overridden.
 _INITIAL_STATE = ("x0", "y0", "z0", "phi0", "theta0", "psi0", "vx0", "vy0", "vz0", "p0", "q0", "r0", "omega0")
-#: Fallback list of plant parameters (the FMU's declaration is used when it imports).
-_FALLBACK_PLANT_PARAMETERS = ("m", "Ixx", "Iyy", "Izz", "l", "b", "d", "Jr", "g", "tau_motor", "omega_max")
 
 
 def plant_parameters() -> tuple[str, ...]:
     """Plant parameters a scenario may override per vehicle: the FMU's declared parameters
     except its initial state (SI units, FMU names)."""
-    try:
-        from quadcosim.fmu.variables import PARAMETERS
-    except ImportError:  # pragma: no cover - plant package missing
-        return _FALLBACK_PLANT_PARAMETERS
     return tuple(n for n in PARAMETERS if n not in _INITIAL_STATE)
 
 
@@ -623,13 +620,7 @@ def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool
 
 def known_vehicle_definitions() -> tuple[str, ...]:
     """Names a scenario may use as ``vehicle``: the definitions in ``scenarios/vehicles/*.toml``."""
-    try:
-        from quadcosim.vehicle import packaged_vehicles
-
-        names = tuple(packaged_vehicles())
-    except (ImportError, OSError):  # pragma: no cover - data package missing
-        names = ()
-    return names or ("os4",)
+    return tuple(packaged_vehicles())
 
 
 def _plant(r: _Reader, name: str) -> tuple[tuple[str, float], ...]:

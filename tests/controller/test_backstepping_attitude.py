@@ -13,9 +13,8 @@ from quadcosim.controller.attitude import (
     AttitudeGains,
     BacksteppingAttitude,
     attitude_errors,
-    body_rates,
-    euler_rates,
 )
+from quadcosim.controller.kinematics import body_rates, euler_rates
 from quadcosim.controller.backstepping import ReducedModel
 from quadcosim.controller.params import NominalParams
 from quadcosim.controller.types import AttitudeReference, VehicleState

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from quadcosim.controller.attitude import body_rates
+from quadcosim.controller.kinematics import body_rates
 from quadcosim.controller.cascade import Cascade, inner_loops, make_cascade
 from quadcosim.controller.params import NominalParams
 from quadcosim.controller.position import PositionController

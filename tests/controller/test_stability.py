@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from quadcosim.closed_loop import fly
-from quadcosim.controller.attitude import AttitudeGains, BacksteppingAttitude, attitude_errors, attitude_lyapunov, body_rates
+from quadcosim.controller.attitude import AttitudeGains, BacksteppingAttitude, attitude_errors, attitude_lyapunov
 from quadcosim.controller.backstepping import ReducedModel, quartic_lyapunov, rate_feedback
 from quadcosim.controller.cascade import Cascade
+from quadcosim.controller.kinematics import body_rates
 from quadcosim.controller.params import NominalParams
 from quadcosim.controller.types import AttitudeReference, PositionReference, VehicleState
 
