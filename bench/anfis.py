@@ -96,7 +96,7 @@ def compare(name: str, xt, yt, xc, yc, epochs: int) -> None:
     try:
         from anfis_toolbox import ANFISRegressor
     except ImportError:
-        print("  anfis-toolbox : not installed (pip install anfis-toolbox)")
+        print("  anfis-toolbox : not installed (pip install -e '.[bench]', the bench extra)")
         return
     reg = ANFISRegressor(
         n_mfs=4, mf_type="bell", init="grid", overlap=0.0, margin=0.0,

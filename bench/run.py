@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     print("\n## RotorPy (same flight length, SE3 controller, 250 Hz, one vehicle; multiplied by the team size)")
     rp = _rotorpy(d1)
     if rp is None:
-        print("RotorPy is not installed (pip install rotorpy): skipped")
+        print("RotorPy is not installed (pip install -e '.[bench]', the bench extra): skipped")
     else:
         ours = results["scenario1_anfis"]["wall_time_s"]
         print(f"RotorPy: {rp:.2f} s wall for {d1:g} s of one vehicle -> x{d1 / rp:.1f} real time; for 3 vehicles "

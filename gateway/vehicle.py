@@ -30,7 +30,7 @@ from quadcosim.vehicle import load_vehicle
 
 from .config import GatewayConfig, VehicleConfig
 from .disturbances import DisturbanceSchedule, WindModel
-from .plant import OUTPUT_INDEX, OUTPUT_NAMES, Plant
+from .plant import OUTPUT_NAMES, Plant
 from .sensors import SensorModel
 from .tlog import TlogWriter
 from .wire import FrameEncoder, single_actuator_frame

@@ -77,6 +77,19 @@ def _new(size: tuple[float, float] = SIZE) -> Figure:
     return Figure(figsize=size, dpi=DPI, layout="constrained")
 
 
+def _finish(fig: Figure, ax, path: str | Path, xlabel: str, ylabel: str, title: str, *,
+            invert_y: bool = False, ncols: int = 1) -> bool:
+    """Label, title and legend ``ax`` (y axis inverted for NED z), save ``fig``; True (drawn)."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if invert_y:
+        ax.invert_yaxis()
+    ax.set_title(title)
+    ax.legend(loc="best", ncols=ncols)
+    save(fig, path)
+    return True
+
+
 def _colour(run: Run, v: VehicleRun) -> str:
     if v.role == "obstacle":
         return OBSTACLE_COLOURS[run.obstacles().index(v) % len(OBSTACLE_COLOURS)]
@@ -158,14 +171,8 @@ def plot_axis(run: Run, axis: str, path: str | Path) -> bool:
         if f"{axis}_ref" in v.data:
             ax.plot(v.t, v.data[f"{axis}_ref"], color=c, lw=0.9, ls="--", label=f"{v.name} reference")
     shade_modes(ax, run)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"{axis} [m] (NED)")
-    if axis == "z":
-        ax.invert_yaxis()
-    ax.set_title(f"{run.name}: trajectory along {axis.upper()}")
-    ax.legend(loc="best", ncols=2)
-    save(fig, path)
-    return True
+    return _finish(fig, ax, path, "t [s]", f"{axis} [m] (NED)", f"{run.name}: trajectory along {axis.upper()}",
+                   invert_y=axis == "z", ncols=2)
 
 
 def plot_velocity(run: Run, axis: str, path: str | Path) -> bool:
@@ -181,14 +188,8 @@ def plot_velocity(run: Run, axis: str, path: str | Path) -> bool:
         ax.plot(v.t, v.data[col], color=_colour(run, v), lw=1.2, label=_label(v))
     for s in (-1, 1):
         ax.axhline(s * limit, color="k", lw=0.8, ls=":", label=f"±{limit:g} m/s limit" if s > 0 else None)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"v{axis} [m/s] (NED)")
-    if axis == "z":
-        ax.invert_yaxis()
-    ax.set_title(f"{run.name}: velocity along {axis.upper()}")
-    ax.legend(loc="best", ncols=2)
-    save(fig, path)
-    return True
+    return _finish(fig, ax, path, "t [s]", f"v{axis} [m/s] (NED)", f"{run.name}: velocity along {axis.upper()}",
+                   invert_y=axis == "z", ncols=2)
 
 
 def plot_control(run: Run, channel: str, path: str | Path) -> bool:
@@ -201,12 +202,7 @@ def plot_control(run: Run, channel: str, path: str | Path) -> bool:
     ax = fig.add_subplot()
     for v in vs:
         ax.plot(v.t, v.data[col], color=_colour(run, v), lw=1.0, label=_label(v))
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(ylabel)
-    ax.set_title(f"{run.name}: {channel} control")
-    ax.legend(loc="best", ncols=2)
-    save(fig, path)
-    return True
+    return _finish(fig, ax, path, "t [s]", ylabel, f"{run.name}: {channel} control", ncols=2)
 
 
 def _draw_obstacles_xy(ax, scenario: Mapping[str, object]) -> None:
@@ -255,13 +251,8 @@ def plot_path_xz(run: Run, path: str | Path) -> bool:
     ax = fig.add_subplot()
     for v in vs:
         ax.plot(v.data["x"], v.data["z"], color=_colour(run, v), lw=1.2, label=_label(v))
-    ax.set_xlabel("x [m] (north)")
-    ax.set_ylabel("z [m] (NED, down)")
-    ax.invert_yaxis()
-    ax.set_title(f"{run.name}: paths in the XZ plane")
-    ax.legend(loc="best")
-    save(fig, path)
-    return True
+    return _finish(fig, ax, path, "x [m] (north)", "z [m] (NED, down)", f"{run.name}: paths in the XZ plane",
+                   invert_y=True)
 
 
 def plot_path_xyz(run: Run, path: str | Path) -> bool:
@@ -462,14 +453,8 @@ def plot_compare_leader(runs: Sequence[Run], labels: Sequence[str], column: str,
         lim = velocity_limit(runs[0].scenario)
         for s in (-1, 1):
             ax.axhline(s * lim, color="gray", lw=0.8, ls=":")
-    if column in ("z", "vz"):
-        ax.invert_yaxis()
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(ylabel)
-    ax.set_title(f"leader: {ylabel} — " + " vs ".join(labels))
-    ax.legend(loc="best")
-    save(fig, path)
-    return True
+    return _finish(fig, ax, path, "t [s]", ylabel, f"leader: {ylabel} — " + " vs ".join(labels),
+                   invert_y=column in ("z", "vz"))
 
 
 def plot_compare_paths(runs: Sequence[Run], labels: Sequence[str], plane: str, path: str | Path) -> bool:
