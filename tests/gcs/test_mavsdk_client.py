@@ -56,7 +56,8 @@ def test_mavsdk_flies_a_vehicle(port_offset, sdk):
         system = sdk.first_autopilot(10.0)
         assert system is not None and system.get_system_id() == 1
         telemetry, action = Telemetry(system), Action(system)
-        health = eventually(lambda: (h := telemetry.health()).is_armable and h.is_global_position_ok and h, 10.0, "health")
+        # MAVSDK sets each health flag when the first matching message arrives: wait for all of them
+        health = eventually(lambda: (h := telemetry.health()).is_armable and h.is_global_position_ok and h.is_home_position_ok and h, 10.0, "health")
         assert health.is_home_position_ok and health.is_gyrometer_calibration_ok
         assert telemetry.position().latitude_deg == pytest.approx(DEFAULT_ORIGIN[0], abs=1e-7)
         battery = eventually(lambda: (b := telemetry.battery()).voltage_v > 0 and b, 5.0, "battery")
@@ -86,9 +87,12 @@ def test_mavsdk_flies_a_vehicle(port_offset, sdk):
         with pytest.raises(ActionError) as refused:
             action.set_takeoff_altitude(-5.0)
         assert refused.value.result == ActionResult.PARAMETER_ERROR and link.params.value("MIS_TAKEOFF_ALT") == 3.0
-        with pytest.raises(ActionError) as refused:  # DO_REPOSITION is not implemented
-            action.goto_location(DEFAULT_ORIGIN[0], DEFAULT_ORIGIN[1], DEFAULT_ORIGIN[2] + 3.0, 0.0)
-        assert refused.value.result == ActionResult.UNSUPPORTED
+        lat, lon, _ = ned_to_geodetic([-2.0, 3.0, 0.0], DEFAULT_ORIGIN)  # "go to location": DO_REPOSITION
+        action.goto_location(lat, lon, DEFAULT_ORIGIN[2] + 4.0, 90.0)
+        assert veh.target == pytest.approx([-2.0, 3.0, -4.0], abs=0.02) and veh.yaw == pytest.approx(math.pi / 2)
+        eventually(lambda: telemetry.flight_mode() == FlightMode.HOLD, 5.0, "HOLD mode")
+        eventually(lambda: math.dist(veh.position, (-2.0, 3.0, -4.0)) < 0.1, 10.0, "reposition reached")
+        assert telemetry.position().relative_altitude_m == pytest.approx(4.0, abs=0.15)
 
         offboard = Offboard(system)
         offboard.set_position_ned(PositionNedYaw(north_m=3.0, east_m=0.0, down_m=-3.0, yaw_deg=0.0))
