@@ -122,6 +122,8 @@ class Blend:
         if not duration > 0:
             raise ValueError(f"blend duration must be > 0 s, got {duration!r}")
         self.a, self.b, self.t0, self.duration, self.about = a, b, float(t0), float(duration), about
+        self._pos_a, self._pos_b = _position_fn(a), _position_fn(b)
+        self._pos_about = _position_fn(about) if about is not None else None
 
     @property
     def t_end(self) -> float:
@@ -145,25 +147,55 @@ class Blend:
             a = aa + lam * (ab - aa) + 2 * d1 * (vb - va) + d2 * dp
             return p, v, a
         h = 1e-3
-        pm, p0, pp = (self._polar(t - h), self._polar(t), self._polar(t + h))
-        return p0, (pp - pm) / (2 * h), (pp - 2 * p0 + pm) / h**2
+        xm, ym, zm = self._polar(t - h)
+        x0, y0, z0 = self._polar(t)
+        xp, yp, zp = self._polar(t + h)
+        h2 = 2 * h
+        hh = h**2
+        return (np.array([x0, y0, z0]),
+                np.array([(xp - xm) / h2, (yp - ym) / h2, (zp - zm) / h2]),
+                np.array([(xp - 2 * x0 + xm) / hh, (yp - 2 * y0 + ym) / hh, (zp - 2 * z0 + zm) / hh]))
 
-    def _polar(self, t: float) -> np.ndarray:
+    def _polar(self, t: float) -> tuple[float, float, float]:
         lam = smoothstep5((t - self.t0) / self.duration)[0]
-        ax, ay, az = (float(v) for v in self.a(t)[0])
-        bx, by, bz = (float(v) for v in self.b(t)[0])
-        c = self.about(t)[0]  # type: ignore[misc]
-        cx, cy = float(c[0]), float(c[1])
+        ax, ay, az = self._pos_a(t)
+        bx, by, bz = self._pos_b(t)
+        cx, cy, _ = self._pos_about(t)  # type: ignore[misc]
         rax, ray, rbx, rby = ax - cx, ay - cy, bx - cx, by - cy
         rho_a, rho_b = math.hypot(rax, ray), math.hypot(rbx, rby)
         z = az + lam * (bz - az)
         if rho_a < 1e-6 or rho_b < 1e-6:
-            return np.array([ax + lam * (bx - ax), ay + lam * (by - ay), z])
+            return ax + lam * (bx - ax), ay + lam * (by - ay), z
         ang_a = math.atan2(ray, rax)
         dang = (math.atan2(rby, rbx) - ang_a + math.pi) % (2 * math.pi) - math.pi
         rho = rho_a + lam * (rho_b - rho_a)
         ang = ang_a + lam * dang
-        return np.array([cx + rho * math.cos(ang), cy + rho * math.sin(ang), z])
+        return cx + rho * math.cos(ang), cy + rho * math.sin(ang), z
+
+
+def with_position(fn: RefFn, position: Callable[[float], Sequence[float]]) -> RefFn:
+    """Attach to ``fn`` a cheaper ``position(t)`` giving the same numbers as ``fn(t)[0]`` as floats.
+
+    Polar blends need only positions (at three times per call), so a reference function that
+    can give its position without building velocity and acceleration arrays says so this way.
+    """
+    fn.position = position  # type: ignore[attr-defined]
+    return fn
+
+
+def _position_fn(fn: RefFn) -> Callable[[float], Sequence[float]]:
+    """``t -> (x, y, z)`` floats of a reference function: its ``position`` if it has one."""
+    pos = getattr(fn, "position", None)
+    if pos is not None:
+        return pos
+    return lambda t: _xyz(fn(t)[0])
+
+
+def _xyz(p: object) -> list[float]:
+    """The three coordinates of a position as plain floats."""
+    if isinstance(p, np.ndarray):
+        return p.tolist()
+    return [float(v) for v in p]  # type: ignore[attr-defined]
 
 
 def hold(point: Sequence[float]) -> RefFn:

@@ -27,6 +27,11 @@ thread-safe)::
             link.publish(VehicleSnapshot(sysid=i + 1, t_sim=t, position=..., ...))
     link.close()
 
+Like PX4, a vehicle armed on the ground that does not take off within ``COM_DISARM_PRFLT``
+seconds (default 10, simulation time; <= 0 off) is disarmed, with a STATUSTEXT warning
+(:mod:`.gcs.auto_disarm`). Geofence and rally point lists are stored and returned, not
+enforced (:mod:`.gcs.mission`).
+
 Timing of everything a ground station sees (stream rates, heartbeat, failsafes, retries) is
 on the wall clock ``clock`` (seconds), also when the simulation runs faster than real time;
 message timestamps are simulation time (the vehicle's boot clock, as PX4 in lockstep).
@@ -50,6 +55,7 @@ from .gcs import commands as cmd
 from .gcs import mission as mission_mod
 from .gcs import ftp, offboard, params, px4_modes, signing, telemetry_streams
 from .gcs.battery import Battery
+from .gcs.auto_disarm import AutoDisarm
 from .gcs.params import Parameter, ParamKind
 from .gcs.px4_modes import AutoSubMode, MainMode
 from .gcs.vehicle_api import Outcome, VehicleCommands, VehicleSnapshot
@@ -73,6 +79,8 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE  # the protocol: fences are stored, not enforced
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY  # the protocol: rally points are stored, not flown
 )
 
 Address = tuple[str, int]
@@ -184,9 +192,11 @@ class GroundLink:
         self._takeoff_alt = 2.5
         self.offboard_failsafe = offboard.OffboardFailsafe()
         self.manual_watch = offboard.ManualWatch()
+        self.auto_disarm = AutoDisarm()
         self._register_link_params()
         self.mission = mission_mod.MissionProtocol(
-            commands.mission_set, commands.mission_clear, self._send_token, self._refusal)
+            commands.mission_set, commands.mission_clear, self._send_token, self._refusal,
+            lambda text: self.statustext(text, mavlink.MAV_SEVERITY_INFO))
         self._recent_text: dict[str, float] = {}
         self._text_id = 0
         self._failsafe = False
@@ -259,6 +269,9 @@ class GroundLink:
                       0.0, 600.0, "s", "hold time after offboard loss before landing (wall clock)"),
             Parameter("COM_RC_LOSS_T", lambda: mw.loss_timeout, setter(mw, "loss_timeout"), ParamKind.FLOAT,
                       0.1, 60.0, "s", "manual control loss time (wall clock)"),
+            Parameter("COM_DISARM_PRFLT", lambda: self.auto_disarm.timeout, setter(self.auto_disarm, "timeout"),
+                      ParamKind.FLOAT, -1.0, 300.0, "s",
+                      "disarm when armed this long on the ground without taking off (simulation time); <= 0 off"),
             Parameter("MAV_SYS_ID", lambda: self.sysid, None, ParamKind.INT, 1, 255, "", "system id (read-only)"),
         ]
         for row in rows:
@@ -496,6 +509,13 @@ class GroundLink:
         snap = self.snapshot
         if snap is None:
             return
+        if self.auto_disarm.check(snap.t_sim, snap.armed, snap.landed_state):
+            outcome = self.commands.disarm(False)
+            if outcome.accepted:
+                self.statustext(f"auto-disarm: no takeoff in {self.auto_disarm.timeout:g} s, COM_DISARM_PRFLT",
+                                mavlink.MAV_SEVERITY_WARNING)
+            else:
+                log.debug("sysid %d: auto-disarm refused: %s", self.sysid, outcome.reason)
         action = self.offboard_failsafe.check(now, snap.main_mode, snap.sub_mode)
         if action == "hold":
             self._failsafe = True
@@ -590,6 +610,18 @@ class _Services:
         if snap is None:
             raise ValueError("no vehicle state yet")
         return snap.home[2] - float(snap.home_ned[2])
+
+    def origin(self) -> tuple[float, float, float]:
+        snap = self.link.snapshot
+        if snap is None:
+            raise ValueError("no vehicle state yet")
+        return snap.home
+
+    def heading(self) -> float:
+        snap = self.link.snapshot
+        if snap is None:
+            raise ValueError("no vehicle state yet")
+        return float(snap.euler[2])
 
     def takeoff_altitude(self) -> float:
         return self.link._takeoff_alt

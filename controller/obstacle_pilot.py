@@ -23,7 +23,6 @@ warns). So the team sees the same reports on every run, however the processes ar
 
 from __future__ import annotations
 
-import argparse
 import logging
 import math
 import select
@@ -271,33 +270,15 @@ def fly_obstacles(scenario, cfg) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m quadcosim.controller.obstacle_pilot --config RUN.toml``: exit 0 done, 2 bad config, 3 link failure."""
-    from quadcosim.scenario import ScenarioError, load_scenario
-
     from .autopilot import LinkClosed
-    from .team import _install_term_handler, load_run_config
+    from .team import process_main
 
-    parser = argparse.ArgumentParser(prog="python -m quadcosim.controller.obstacle_pilot", description=__doc__.splitlines()[0])
-    parser.add_argument("--config", required=True, help="run config TOML (see quadcosim.controller.team)")
-    parser.add_argument("-v", "--verbose", action="count", default=0)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(name)s %(levelname)s: %(message)s")
-    _install_term_handler()
-    try:
-        cfg = load_run_config(args.config)
-        scenario = load_scenario(cfg.scenario)
-    except (ValueError, ScenarioError) as exc:
-        print(f"obstacle pilot: {exc}", file=sys.stderr)
-        return 2
-    if not scenario.moving_obstacles:
-        return 0
-    try:
-        fly_obstacles(scenario, cfg)
-    except KeyboardInterrupt:
-        return 130
-    except (LinkClosed, TimeoutError, ConnectionError, OSError, ValueError) as exc:
-        print(f"obstacle pilot: {exc}", file=sys.stderr)
-        return 3
-    return 0
+    def fly(scenario, cfg) -> None:
+        if scenario.moving_obstacles:
+            fly_obstacles(scenario, cfg)
+
+    return process_main(argv, "python -m quadcosim.controller.obstacle_pilot", __doc__.splitlines()[0],
+                        "obstacle pilot", fly, (LinkClosed, TimeoutError, ConnectionError, OSError, ValueError))
 
 
 if __name__ == "__main__":

@@ -59,6 +59,11 @@ class Line:
         ux, uy = self._unit
         return np.array([self.start[0] + s * ux, self.start[1] + s * uy]), np.array([ux, uy]), 0.0
 
+    def point_xy(self, s: float) -> tuple[float, float, float, float, float]:
+        """(x, y [m], unit tangent t_x, t_y, curvature κ [1/m]) at arc length s, as plain floats."""
+        ux, uy = self._unit
+        return self.start[0] + s * ux, self.start[1] + s * uy, ux, uy, 0.0
+
 
 @dataclass(frozen=True)
 class Arc:
@@ -92,6 +97,14 @@ class Arc:
         pos = np.array(self._xy(theta))
         tangent = sign * np.array([-math.sin(theta), math.cos(theta)])
         return pos, tangent, sign / self.radius
+
+    def point_xy(self, s: float) -> tuple[float, float, float, float, float]:
+        """(x, y [m], unit tangent t_x, t_y, curvature κ [1/m]) at arc length s, as plain floats."""
+        sign = 1.0 if self.sweep >= 0 else -1.0
+        theta = self.theta0 + sign * s / self.radius
+        c, sn = math.cos(theta), math.sin(theta)
+        return (self.center[0] + self.radius * c, self.center[1] + self.radius * sn,
+                sign * -sn, sign * c, sign / self.radius)
 
 
 Primitive = Line | Arc
@@ -136,6 +149,20 @@ class Geometry:
             return pos + (s - self.length) * t, t, 0.0
         i = self.index_at(s)
         return self.primitives[i].point(s - self._offsets_list[i])
+
+    def point_xy(self, s: float) -> tuple[float, float, float, float, float]:
+        """:meth:`point` as plain floats (x, y [m], t_x, t_y, κ [1/m]): the same numbers, no arrays."""
+        if s < 0.0:
+            x, y, tx, ty, _ = self.primitives[0].point_xy(0.0)
+            return x + s * tx, y + s * ty, tx, ty, 0.0
+        length = self._offsets_list[-1]
+        if s > length:
+            last = self.primitives[-1]
+            x, y, tx, ty, _ = last.point_xy(last.length)
+            return x + (s - length) * tx, y + (s - length) * ty, tx, ty, 0.0
+        i = bisect.bisect_right(self._offsets_list, s) - 1
+        i = min(max(i, 0), len(self.primitives) - 1)
+        return self.primitives[i].point_xy(s - self._offsets_list[i])
 
     def remainder(self, s: float) -> list[Primitive]:
         """The primitives from arc length s to the end (the first one cut at s)."""
@@ -329,18 +356,23 @@ class PathReference:
         self.profile = profile
         self.altitude = float(altitude)
         self._cache: dict[float, PathSample] = {}
+        self._last_t: float = math.nan  # the most recent query (most calls of a step share one t)
+        self._last: PathSample | None = None
 
     def at_arc(self, s: float, s_dot: float = 0.0, s_ddot: float = 0.0) -> PathSample:
         """Reference at arc length s moving with ṡ, s̈ (used for followers trailing in line)."""
-        pos2, t2, kappa = self.geometry.point(s)
-        n2 = right_normal(t2)
-        pos = np.array([pos2[0], pos2[1], -self.altitude])
-        vel = np.array([t2[0] * s_dot, t2[1] * s_dot, 0.0])
-        acc2 = t2 * s_ddot + kappa * s_dot**2 * n2
-        return PathSample(pos, vel, np.array([acc2[0], acc2[1], 0.0]), s, s_dot, t2, kappa, s_ddot)
+        # plain floats, in the order of the vector form a = T̂·s̈ + κ·ṡ²·N̂, N̂ = (−T_y, T_x)
+        x, y, tx, ty, kappa = self.geometry.point_xy(s)
+        k2 = kappa * s_dot**2
+        pos = np.array([x, y, -self.altitude])
+        vel = np.array([tx * s_dot, ty * s_dot, 0.0])
+        acc = np.array([tx * s_ddot + k2 * -ty, ty * s_ddot + k2 * tx, 0.0])
+        return PathSample(pos, vel, acc, s, s_dot, np.array([tx, ty]), kappa, s_ddot)
 
     def __call__(self, t: float) -> PathSample:
         """Reference at time t [s]. Its arrays are read-only (samples are cached per time)."""
+        if t == self._last_t:
+            return self._last  # type: ignore[return-value]
         sample = self._cache.get(t)
         if sample is None:
             s, sd, sdd = self.profile(t)
@@ -350,6 +382,7 @@ class PathReference:
             if len(self._cache) >= 16:
                 self._cache.clear()
             self._cache[t] = sample
+        self._last_t, self._last = t, sample
         return sample
 
     @property

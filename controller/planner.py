@@ -57,7 +57,7 @@ from .avoidance import (
     distance_to_rectangle,
     evasion_offset,
 )
-from .formation import Blend, Heading, RefFn, line_lags, rigid_slot, smoothstep5, trail_slot, transition_time
+from .formation import Blend, Heading, RefFn, line_lags, rigid_slot, smoothstep5, trail_slot, transition_time, with_position
 from .formation import hold as hold_point
 from .path import Line, PathReference, SpeedProfile, leader_path, right_normal
 from .types import PositionReference, VehicleState
@@ -146,6 +146,7 @@ class TeamPlanner:
         self._lags = line_lags(len(self.followers), self.form.line_spacing)
         self._cruise_line = self.form.shape == "line"
         self.tracks: dict[str, ObstacleTrack] = {}
+        self._accepted: dict[str, object] = {}  # per track: the position object of its last accepted report
         self._offset = OffsetFilter(self.avoid.offset_rate)
         self._target_offset = 0.0
         self._next_conflict_check = -math.inf
@@ -174,6 +175,7 @@ class TeamPlanner:
         join_t0 = self.climb_time if sc.start == "ground" else 0.0  # type: ignore[attr-defined]
         self._fn: dict[int, RefFn] = {}
         leader0 = self._leader_fn(0.0)[0]
+        about = with_position(lambda t: self._leader_fn(t), self._leader_xyz)
         for k, i in enumerate(self.followers):
             # the start offset from the leader, carried along with it until the join blends it
             # into the slot (a world-fixed start would swing about the moving leader)
@@ -183,7 +185,7 @@ class TeamPlanner:
             if np.linalg.norm(start(join_t0)[0] - target(join_t0)[0]) < 1e-9:
                 self._fn[i] = target  # already in its slot
                 continue
-            make = lambda T, start=start, target=target: Blend(start, target, join_t0, T, about=self._leader_fn)  # noqa: E731
+            make = lambda T, start=start, target=target: Blend(start, target, join_t0, T, about=about)  # noqa: E731
             T = transition_time(make, join_t0, self.form.join_time, self.limit)
             self._fn[i] = make(T)
         self._event(0.0, "formation", f"{self.form.shape} formation, {len(self.followers)} follower(s) joining")
@@ -204,18 +206,39 @@ class TeamPlanner:
         s = self.path(t)
         return s.position, s.velocity, s.acceleration
 
+    def _leader_xyz(self, t: float) -> list[float]:
+        """The leader's reference position at t as floats (the numbers of ``_leader_fn(t)[0]``)."""
+        if self._cmd is None and self._leader_blend is None:
+            return self.path(t).position.tolist()
+        return self._leader_fn(t)[0].tolist()
+
     def _path_fn(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.path(t)
         return s.position, s.velocity, s.acceleration
 
     def _carried_fn(self, rel: np.ndarray) -> RefFn:
-        return lambda t: rigid_slot(self._leader_fn(t), rel, "world")
+        rx, ry, rz = rel.tolist()
+
+        def position(t: float) -> list[float]:
+            x, y, z = self._leader_xyz(t)
+            return [x + rx, y + ry, z + rz]  # as p_L + o in rigid_slot
+
+        return with_position(lambda t: rigid_slot(self._leader_fn(t), rel, "world"), position)
 
     def _rigid_fn(self, k: int) -> RefFn:
         def fn(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             return rigid_slot(self._leader_fn(t), self._offsets[k], self.form.frame, self._heading)
 
-        return fn
+        def position(t: float) -> list[float]:
+            x, y, z = self._leader_xyz(t)
+            ox, oy, oz = self._offsets[k].tolist()
+            if self.form.frame == "world":
+                return [x + ox, y + oy, z + oz]
+            # the rotated offset of rigid_slot, term by term
+            c, s = math.cos(self._heading.psi), math.sin(self._heading.psi)
+            return [x + (c * ox - s * oy), y + (s * ox + c * oy), z + oz]
+
+        return with_position(fn, position)
 
     def _trail_fn(self, k: int) -> RefFn:
         return lambda t: trail_slot(self.path, t, self._lags[k])
@@ -509,8 +532,10 @@ class TeamPlanner:
         self.mode = "line"
 
     def _advance_modes(self, t: float) -> None:
-        s_now = self.path(t).s
         b = self._bypass
+        if b is None and self.mode != "resume":
+            return
+        s_now = self.path(t).s
         if b is not None:
             if self.mode == "line" and s_now >= b.s_entry:
                 self.mode = "bypass"
@@ -596,7 +621,10 @@ class TeamPlanner:
             if track is None:
                 track = self.tracks[name] = ObstacleTrack()
                 self._event(report[0], "track_started", f"moving obstacle {name}")
-            track.add(float(report[0]), report[1])
+            elif self._accepted.get(name) is report[1] and float(report[0]) == track.last_time:
+                continue  # the report already taken (broadcasts are slower than control steps)
+            if track.add(float(report[0]), report[1]):
+                self._accepted[name] = report[1]
 
     def _evasion(self, t: float, dt: float, refs: list[list[np.ndarray]]) -> None:
         live = [tr for tr in self.tracks.values() if not tr.empty]
@@ -626,15 +654,20 @@ class TeamPlanner:
         w, wd, wdd = self._offset.step(target, dt)
         if w == 0.0 and wd == 0.0:
             return
-        tangent = np.array([now.tangent[0], now.tangent[1], 0.0])
-        kappa, sd = now.curvature, now.s_dot
-        sdd = now.s_ddot
-        n_dot = -kappa * sd * tangent
-        n_ddot = -kappa * sdd * tangent - kappa**2 * sd**2 * normal
+        # p += w·n̂, v += ẇ·n̂ + w·dn̂/dt, a += ẅ·n̂ + 2ẇ·dn̂/dt + w·d²n̂/dt² with dn̂/dt = −κṡ·T̂,
+        # d²n̂/dt² = −κs̈·T̂ − κ²ṡ²·n̂; in plain floats per axis (z: T̂ and n̂ are horizontal)
+        tx, ty = now.tangent.tolist()
+        nx, ny = -ty, tx
+        kappa, sd, sdd = now.curvature, now.s_dot, now.s_ddot
+        c1 = -kappa * sd
+        c2, c3 = -kappa * sdd, kappa**2 * sd**2
+        n = ((nx, c1 * tx, c2 * tx - c3 * nx), (ny, c1 * ty, c2 * ty - c3 * ny), (0.0, c1 * 0.0, c2 * 0.0 - c3 * 0.0))
+        wd2 = 2 * wd
         for r in refs:
-            r[0] = r[0] + w * normal
-            r[1] = r[1] + wd * normal + w * n_dot
-            r[2] = r[2] + wdd * normal + 2 * wd * n_dot + w * n_ddot
+            p, v, a = r[0].tolist(), r[1].tolist(), r[2].tolist()
+            r[0] = [p[j] + w * n[j][0] for j in range(3)]
+            r[1] = [v[j] + wd * n[j][0] + w * n[j][1] for j in range(3)]
+            r[2] = [a[j] + wdd * n[j][0] + wd2 * n[j][1] + w * n[j][2] for j in range(3)]
 
     # ---- the step -------------------------------------------------------------------------------
 
@@ -672,10 +705,6 @@ class TeamPlanner:
         dt = 0.0 if self._t_prev is None else t - self._t_prev
         self._t_prev = t
 
-        leader_state = team_states[self.leader]
-        leader_pos = np.asarray(leader_state.position if leader_state is not None else (math.nan,) * 3, dtype=float)
-        if leader_pos.shape != (3,) or not np.all(np.isfinite(leader_pos)):
-            leader_pos = self.path(t).position  # sense with the reference when the state is bad
         self._ingest(obstacle_tracks)
         commanded = self._cmd is not None
         if self._leader_blend is not None and t >= self._leader_blend.t_end:
@@ -683,7 +712,8 @@ class TeamPlanner:
         if commanded:
             self._step_commanded(t)
         else:
-            self._check_stationary(t, leader_pos)
+            if len(self._detected) < len(self.obstacles):
+                self._check_stationary(t, self._sensed_leader(t, team_states[self.leader]))
             self._advance_modes(t)
             self._update_heading(t, dt)
 
@@ -695,11 +725,22 @@ class TeamPlanner:
             self._climb(t, refs)
             self._evasion(t, dt, refs)
             self._last_leader = (refs[self.leader][0], refs[self.leader][1], refs[self.leader][2])
-        return [
-            PositionReference(position=np.array(r[0]), velocity=np.array(r[1]), acceleration=np.array(r[2]),
-                              yaw=self._yaw[i], yaw_rate=0.0)
-            for i, r in enumerate(refs)
-        ]
+        # one fresh array for all: every reference owns its rows, nothing aliases planner state
+        rows = np.array(refs, dtype=float)
+        yaw = self._yaw
+        return [PositionReference(row[0], row[1], row[2], yaw[i], 0.0) for i, row in enumerate(rows)]
+
+    def _sensed_leader(self, t: float, state: VehicleState | None) -> Sequence[float]:
+        """The leader's position NED [m]: its state, or its reference when the state is missing or bad."""
+        pos = state.position if state is not None else None
+        if isinstance(pos, np.ndarray) and pos.shape == (3,) and pos.dtype == np.float64:
+            xyz = pos.tolist()
+        else:
+            arr = np.asarray(pos if pos is not None else (math.nan,) * 3, dtype=float)
+            xyz = arr.tolist() if arr.shape == (3,) else [math.nan] * 3
+        if not all(math.isfinite(v) for v in xyz):
+            return self.path(t).position  # sense with the reference when the state is bad
+        return xyz
 
     def _climb(self, t: float, refs: list[list[np.ndarray]]) -> None:
         if self.climb_time <= 0.0:

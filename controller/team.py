@@ -557,16 +557,55 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
 
 
 def _install_term_handler() -> None:
+    """Turn SIGTERM (how the runner stops its children) into KeyboardInterrupt, as Ctrl-C is."""
+
     def on_term(signum, frame):  # noqa: ARG001
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m quadcosim.controller.team --config RUN.toml``; see the module docstring."""
-    parser = argparse.ArgumentParser(prog="python -m quadcosim.controller.team", description=__doc__.splitlines()[0])
-    parser.add_argument("--config", required=True, help="run config TOML (see the module docstring)")
+#: Exit codes of the controller processes: done, interrupted (SIGINT/SIGTERM), bad config, run failure.
+EXIT_OK, EXIT_INTERRUPTED, EXIT_CONFIG, EXIT_FAILURE = 0, 130, 2, 3
+
+
+def process_main(
+    argv: Sequence[str] | None,
+    prog: str,
+    description: str,
+    label: str,
+    fly: Callable[[object, RunConfig], object],
+    failures: tuple[type[BaseException], ...],
+    status: bool = False,
+) -> int:
+    """Shared entry of a controller process (``team``, ``obstacle_pilot``): ``--config RUN.toml [-v]``.
+
+    Parses the arguments, sets up logging (``-v`` info, ``-vv`` debug), turns SIGTERM into an
+    interrupt, loads the run config and its scenario, then calls ``fly(scenario, cfg)``.
+
+    Parameters
+    ----------
+    argv : sequence of str or None
+        Arguments (None: ``sys.argv[1:]``).
+    prog, description : str
+        For the argument parser.
+    label : str
+        Prefix of the error lines on stderr (``controller``, ``obstacle pilot``).
+    fly : callable
+        The process's work.
+    failures : tuple of exception types
+        Errors of the run itself (links, timeouts): reported in one line, exit 3.
+    status : bool
+        Write ``interrupted`` / ``error`` phases to the run config's status file.
+
+    Returns
+    -------
+    int
+        ``EXIT_OK`` (0), ``EXIT_CONFIG`` (2: the config or scenario is bad), ``EXIT_FAILURE``
+        (3: one of ``failures``), ``EXIT_INTERRUPTED`` (130: SIGINT or SIGTERM).
+    """
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("--config", required=True, help="run config TOML (see quadcosim.controller.team)")
     parser.add_argument("-v", "--verbose", action="count", default=0)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(name)s %(levelname)s: %(message)s")
@@ -577,19 +616,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = load_run_config(args.config)
         scenario = load_scenario(cfg.scenario)
     except (ValueError, ScenarioError) as exc:
-        print(f"controller: {exc}", file=sys.stderr)
-        return 2
-    status = Status(cfg.status_file)
+        print(f"{label}: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    st = Status(cfg.status_file) if status else None
     try:
-        fly_team(scenario, cfg)
+        fly(scenario, cfg)
     except KeyboardInterrupt:
-        status.write(force=True, phase="interrupted")
-        return 130
-    except (LinkClosed, TimeoutError, ConnectionError, RuntimeError, ValueError) as exc:
-        print(f"controller: {exc}", file=sys.stderr)
-        status.write(force=True, phase="error", error=str(exc))
-        return 3
-    return 0
+        if st is not None:
+            st.write(force=True, phase="interrupted")
+        return EXIT_INTERRUPTED
+    except failures as exc:
+        print(f"{label}: {exc}", file=sys.stderr)
+        if st is not None:
+            st.write(force=True, phase="error", error=str(exc))
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m quadcosim.controller.team --config RUN.toml``; see the module docstring."""
+    return process_main(argv, "python -m quadcosim.controller.team", __doc__.splitlines()[0], "controller",
+                        fly_team, (LinkClosed, TimeoutError, ConnectionError, RuntimeError, ValueError), status=True)
 
 
 if __name__ == "__main__":

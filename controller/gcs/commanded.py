@@ -15,7 +15,8 @@ Mode behaviour (PX4's, simplified to position targets, local NED [m]):
 mode             target
 ===============  ==========================================================================
 AUTO.TAKEOFF     straight up to the take-off altitude above home; then AUTO.LOITER
-AUTO.LOITER      hold where the mode was entered
+AUTO.LOITER      hold where the mode was entered, or at a reposition's target (DO_REPOSITION,
+                 "go to location"; refused on the ground: take off first)
 AUTO.MISSION     the current item; an item is reached inside its acceptance radius
                  (default 0.5 m) once its hold time has passed; after the last item, hold
 AUTO.RTL         home's north/east at the present altitude, then land at home
@@ -148,6 +149,22 @@ class CommandedVehicle:
             self.target = self.position.copy()
         else:
             return Outcome.denied(f"mode {main}.{sub} is not available: the vehicle flies position targets")
+        return Outcome.ok()
+
+    def reposition(self, position: np.ndarray, yaw: float | None, speed: float) -> Outcome:
+        if not self.armed or not self.in_air:
+            return Outcome.denied("reposition refused: on the ground; take off first")
+        goal = np.asarray(position, dtype=float).reshape(3)
+        base = self.target if (self.main, self.sub) == (MainMode.AUTO, AutoSubMode.LOITER) else self.position
+        goal = np.where(np.isnan(goal), base, goal)
+        if goal[2] > self.home[2]:
+            return Outcome.denied(f"reposition refused: {self.home[2] - goal[2]:.1f} m is below home")
+        self.main, self.sub = MainMode.AUTO, AutoSubMode.LOITER
+        self.target = goal
+        if yaw is not None:
+            self.yaw = float(yaw)
+        if math.isfinite(speed) and speed > 0:
+            self.cruise_speed = float(speed)
         return Outcome.ok()
 
     def formation_start(self) -> Outcome:

@@ -16,6 +16,16 @@ DO_SET_MODE (176)                      p1 base mode with CUSTOM_MODE_ENABLED, p2
                                        AUTO.RTL, AUTO.TAKEOFF go to land / RTL / takeoff
 MISSION_START (300)                    p1 first item (optional)
 DO_SET_MISSION_CURRENT (224)           p1 item index
+DO_REPOSITION (192)                    p1 ground speed [m/s] (−1 or NaN: keep), p2 flags
+                                       (RELATIVE_YAW: p4 from the present heading), p4 yaw
+                                       [rad] (NaN keep; radians as PX4 reads it and MAVSDK's
+                                       goto_location sends it), p5/p6 (COMMAND_INT x/y) latitude and
+                                       longitude, p7 (z) altitude: AMSL, or above home in
+                                       GLOBAL_RELATIVE_ALT frames; a NaN (COMMAND_INT:
+                                       INT32_MAX) field keeps the present value, as PX4.
+                                       The vehicle holds (AUTO.LOITER) at the new position
+                                       whatever p2's CHANGE_MODE flag says: the hold is
+                                       where PX4 flies a reposition too
 SET_MESSAGE_INTERVAL (511)             p1 message id, p2 interval [µs] (−1 off, 0 default)
 GET_MESSAGE_INTERVAL (510)             p1 message id → MESSAGE_INTERVAL
 REQUEST_MESSAGE (512)                  p1 message id → that message once
@@ -36,8 +46,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numpy as np
+
 from pymavlink.dialects.v20 import common as mavlink
 
+from .geodesy import geodetic_to_ned
 from .px4_modes import AutoSubMode, MainMode
 from .vehicle_api import Outcome, VehicleCommands
 
@@ -46,6 +59,11 @@ CMD_FORMATION_STOP = mavlink.MAV_CMD_USER_2
 CMD_FORMATION_SHAPE = mavlink.MAV_CMD_USER_3
 FORMATION_SHAPES = {0: "triangle", 1: "line"}
 FORCE_MAGIC = 21196
+#: COMMAND_INT's x / y value for "not given" (the MAVLink spec's INT32_MAX).
+INT_UNSET = 2**31 - 1
+GLOBAL_CMD_FRAMES = (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                     mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+RELATIVE_CMD_FRAMES = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +74,7 @@ class CommandRequest:
     ----------
     command : MAV_CMD id
     params : p1..p7 as floats (COMMAND_INT's x, y scaled from degE7 to degrees for global frames)
-    frame : MAV_FRAME of COMMAND_INT, None for COMMAND_LONG
+    frame : MAV_FRAME of COMMAND_INT, None for COMMAND_LONG; x or y of INT32_MAX becomes NaN
     """
 
     command: int
@@ -66,10 +84,10 @@ class CommandRequest:
     @classmethod
     def from_message(cls, msg: Any) -> "CommandRequest":
         if msg.get_type() == "COMMAND_INT":
-            scale = 1e-7 if msg.frame in (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                          mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT) else 1.0
-            return cls(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4,
-                                     msg.x * scale, msg.y * scale, msg.z), msg.frame)
+            scale = 1e-7 if msg.frame in GLOBAL_CMD_FRAMES else 1.0
+            x = math.nan if msg.x == INT_UNSET else msg.x * scale
+            y = math.nan if msg.y == INT_UNSET else msg.y * scale
+            return cls(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z), msg.frame)
         return cls(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4,
                                  msg.param5, msg.param6, msg.param7))
 
@@ -79,6 +97,14 @@ class LinkServices(Protocol):
 
     def home_altitude(self) -> float:
         """Home altitude AMSL [m]."""
+        ...
+
+    def origin(self) -> tuple[float, float, float]:
+        """(lat [deg], lon [deg], alt AMSL [m]) of the local NED origin."""
+        ...
+
+    def heading(self) -> float:
+        """The vehicle's present heading ψ [rad]."""
         ...
 
     def takeoff_altitude(self) -> float:
@@ -125,8 +151,7 @@ def _takeoff(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Out
     alt = req.params[6]
     if not math.isfinite(alt):
         return v.takeoff(link.takeoff_altitude())
-    relative_frames = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-    above_home = alt if req.frame in relative_frames else alt - link.home_altitude()
+    above_home = alt if req.frame in RELATIVE_CMD_FRAMES else alt - link.home_altitude()
     minimum = link.takeoff_altitude()
     if above_home < minimum:
         # As PX4: a target below home + MIS_TAKEOFF_ALT (e.g. a relative altitude sent where
@@ -167,6 +192,27 @@ def _mission_start(req: CommandRequest, v: VehicleCommands, link: LinkServices) 
     return v.set_mode(MainMode.AUTO, AutoSubMode.MISSION)
 
 
+def _reposition(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    if req.frame is not None and req.frame not in GLOBAL_CMD_FRAMES:
+        return Outcome.denied(f"reposition: frame {req.frame} unsupported; use GLOBAL_INT or GLOBAL_RELATIVE_ALT_INT")
+    speed, yaw_rad, lat, lon, alt = req.params[0], req.params[3], req.params[4], req.params[5], req.params[6]
+    origin = link.origin()
+    target = [math.nan, math.nan, math.nan]
+    if math.isfinite(lat) and math.isfinite(lon):  # PX4 moves horizontally only with both
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return Outcome.denied(f"reposition: latitude {lat} / longitude {lon} deg out of range")
+        target[0], target[1], _ = geodetic_to_ned(lat, lon, origin[2], origin)
+    if math.isfinite(alt):
+        amsl = alt + link.home_altitude() if req.frame in RELATIVE_CMD_FRAMES else alt
+        target[2] = origin[2] - amsl
+    flags = int(req.params[1]) if math.isfinite(req.params[1]) and req.params[1] >= 0 else 0
+    yaw = None
+    if math.isfinite(yaw_rad):
+        yaw = yaw_rad + (link.heading() if flags & mavlink.MAV_DO_REPOSITION_FLAGS_RELATIVE_YAW else 0.0)
+        yaw = math.remainder(yaw, math.tau)
+    return v.reposition(np.array(target), yaw, speed if math.isfinite(speed) and speed > 0 else math.nan)
+
+
 def _shape(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
     shape = _index(req.params[0], "formation shape (param1)")
     if shape not in FORMATION_SHAPES:
@@ -190,6 +236,7 @@ HANDLERS: dict[int, Handler] = {
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda r, v, link: v.return_to_launch(),
     mavlink.MAV_CMD_DO_SET_MODE: _set_mode,
     mavlink.MAV_CMD_MISSION_START: _mission_start,
+    mavlink.MAV_CMD_DO_REPOSITION: _reposition,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: lambda r, v, link: v.mission_set_current(_index(r.params[0], "item (param1)")),
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: lambda r, v, link: link.set_message_interval(_msg_id(r.params[0]), r.params[1]),
     mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: lambda r, v, link: link.send_message_interval(_msg_id(r.params[0])),

@@ -14,8 +14,8 @@ Decisions (PX4 semantics where the team allows them):
 - **The team is armed as one.** Arming the leader arms every vehicle; a disarmed vehicle's
   rotors stop. Disarm is refused in flight unless forced (param2 = 21196). After a landing the
   leader disarms, and each follower disarms once it rests on the ground.
-- **Followers refuse flight commands** (arm, disarm, take-off, land, RTL, modes, offboard,
-  joystick, missions) with ``MAV_RESULT_DENIED`` and the reason in ``STATUSTEXT``: a follower's
+- **Followers refuse flight commands** (arm, disarm, take-off, land, RTL, modes, reposition,
+  offboard, joystick, missions) with ``MAV_RESULT_DENIED`` and the reason in ``STATUSTEXT``: a follower's
   flight is its slot about the leader. Arming a follower of an armed team is accepted (it
   is armed already, as PX4 answers). The formation commands (start, stop, shape) act on the
   team from any vehicle.
@@ -211,6 +211,9 @@ class LeaderCommands:
 
     def return_to_launch(self) -> Outcome:
         return self._via_pilot(self.pilot.return_to_launch)
+
+    def reposition(self, position: np.ndarray, yaw: float | None, speed: float) -> Outcome:
+        return self._via_pilot(self.pilot.reposition, position, yaw, speed)
 
     def set_mode(self, main: int, sub: int) -> Outcome:
         if main == MainMode.AUTO and sub == AutoSubMode.MISSION and (self.team.path_mission or not self.pilot.mission):

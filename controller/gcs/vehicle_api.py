@@ -297,6 +297,13 @@ class VehicleCommands(Protocol):
         """
         ...
 
+    def reposition(self, position: np.ndarray, yaw: float | None, speed: float) -> Outcome:
+        """Fly to ``position`` NED [m] and hold there (AUTO.LOITER); a NaN component keeps the present one.
+
+        ``yaw`` [rad] or None to keep the heading; ``speed`` ground speed [m/s], NaN to keep it.
+        """
+        ...
+
     def formation_start(self) -> Outcome:
         """Start (or resume) the team's formation flight along the leader's path."""
         ...

@@ -70,7 +70,7 @@ def _recorded(name: str, label: str):
 
 _LABELS = {"return_to_launch": "rtl", "offboard_setpoint": "setpoint", "manual_input": "manual"}
 for _name in ("arm", "disarm", "takeoff", "land", "return_to_launch", "set_mode", "formation_start", "formation_stop",
-              "formation_shape", "offboard_setpoint", "manual_input", "mission_set", "mission_clear",
+              "formation_shape", "offboard_setpoint", "manual_input", "mission_set", "mission_clear", "reposition",
               "mission_set_current"):
     setattr(KinematicVehicle, _name, _recorded(_name, _LABELS.get(_name, _name)))
 

@@ -200,3 +200,21 @@ def test_takeoff_in_the_air_climbs_then_holds(scenario):
     assert planner.leader_target[2] == pytest.approx(-12.0)
     _fly(planner, team, t + DT, t + 6.0, lambda t, refs, ps: [r.position.copy() for r in refs])
     assert team.snapshot_fields(0)["sub_mode"] == AutoSubMode.LOITER and planner.leader_target[2] == pytest.approx(-12.0, abs=0.1)
+
+
+def test_reposition_takes_the_leader_from_its_path_and_followers_refuse(scenario):
+    planner, team, leader, follower = _team(scenario)
+    t = _fly(planner, team, 0.0, 0.5, lambda t, refs, ps: [r.position.copy() for r in refs])
+    assert not planner.commanded
+    here = team.positions[0].copy()
+    assert leader.reposition(np.array([20.0, 5.0, np.nan]), 0.5, 1.5).accepted
+    assert planner.commanded and planner.leader_target == pytest.approx([20.0, 5.0, here[2]], abs=0.05)
+    fields = team.snapshot_fields(0)
+    assert (fields["main_mode"], fields["sub_mode"]) == (MainMode.AUTO, AutoSubMode.LOITER)
+    _fly(planner, team, t + DT, t + 0.1, lambda t, refs, ps: [r.position.copy() for r in refs])
+    assert planner.command_speed == 1.5  # the reposition's ground speed (within the limit)
+    below = leader.reposition(np.array([np.nan, np.nan, 1.0]), None, math.nan)
+    assert below.result == mavlink.MAV_RESULT_DENIED and "below home" in below.reason
+    assert planner.leader_target[:2] == pytest.approx([20.0, 5.0], abs=0.05)  # a refusal changes nothing
+    refused = follower.reposition(np.zeros(3), None, math.nan)
+    assert refused.result == mavlink.MAV_RESULT_DENIED and "follower" in refused.reason

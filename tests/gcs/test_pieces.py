@@ -10,10 +10,11 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadcosim.controller.gcs import commands, mission, offboard, params, px4_modes, telemetry_streams
+from quadcosim.controller.gcs.auto_disarm import AutoDisarm
 from quadcosim.controller.gcs.battery import Battery, BatteryParams, electrical_power, terminal_current
 from quadcosim.controller.gcs.geodesy import DEFAULT_ORIGIN, geodetic_to_ned, ned_to_geodetic
 from quadcosim.controller.gcs.vehicle_api import (
-    MissionCommand, Outcome, VehicleSnapshot, euler_to_quaternion, snapshot_from_state)
+    LandedState, MissionCommand, Outcome, VehicleSnapshot, euler_to_quaternion, snapshot_from_state)
 from quadcosim.controller.types import VehicleState
 
 from gcs_double import KinematicVehicle
@@ -238,6 +239,12 @@ class _Link:
     def home_altitude(self) -> float:
         return 488.0
 
+    def origin(self) -> tuple[float, float, float]:
+        return (DEFAULT_ORIGIN[0], DEFAULT_ORIGIN[1], 490.0)
+
+    def heading(self) -> float:
+        return 1.0
+
     def takeoff_altitude(self) -> float:
         return 2.5
 
@@ -296,3 +303,61 @@ def test_snapshot_from_controller_state():
     snap = snapshot_from_state(4, state, armed=True)
     assert snap.sysid == 4 and snap.t_sim == 3.0 and snap.armed
     np.testing.assert_allclose(snap.quaternion, [w, x, y, z])
+
+
+def test_reposition_converts_global_to_local_and_keeps_nan_fields():
+    v = KinematicVehicle(1)
+    link = _Link()
+    lat, lon, _ = ned_to_geodetic(np.array([6.0, -2.0, 0.0]), link.origin())
+    nan = math.nan
+    assert commands.dispatch(_long(192, -1, 1, 0, nan, lat, lon, 495.0), v, link).result == mavlink.MAV_RESULT_DENIED
+    v.armed, v.landed, v.position = True, LandedState.IN_AIR, np.array([1.0, 1.0, -3.0])
+    v.target = v.position.copy()
+    assert commands.dispatch(_long(192, -1, 1, 0, nan, lat, lon, 495.0), v, link).accepted
+    np.testing.assert_allclose(v.target, [6.0, -2.0, -5.0], atol=1e-6)  # origin 490 m AMSL: 495 m is 5 m up
+    assert (v.main, v.sub) == (px4_modes.MainMode.AUTO, px4_modes.AutoSubMode.LOITER) and v.yaw is None
+    req = commands.CommandRequest(192, (2.0, 0, 0, 0.5, nan, nan, 10.0), mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    assert commands.dispatch(req, v, link).accepted
+    np.testing.assert_allclose(v.target, [6.0, -2.0, -8.0])  # 10 m above home (488 m) is 8 m above the origin
+    assert v.yaw == 0.5 and v.cruise_speed == 2.0
+    assert commands.dispatch(_long(192, -1, 2, 0, 0.25, nan, nan, nan), v, link).accepted  # relative yaw
+    assert v.yaw == pytest.approx(1.25)
+    assert commands.dispatch(_long(192, -1, 0, 0, nan, 95.0, lon, nan), v, link).result == mavlink.MAV_RESULT_DENIED
+    np.testing.assert_allclose(v.target, [6.0, -2.0, -8.0])
+    msg = mavlink.MAVLink_command_int_message(1, 1, mavlink.MAV_FRAME_GLOBAL_INT, 192, 0, 0, -1, 0, 0, nan,
+                                              commands.INT_UNSET, commands.INT_UNSET, 491.0)
+    req = commands.CommandRequest.from_message(msg)
+    assert math.isnan(req.params[4]) and math.isnan(req.params[5])
+    assert commands.dispatch(req, v, link).accepted
+    np.testing.assert_allclose(v.target, [6.0, -2.0, -1.0])
+
+
+def test_auto_disarm_counts_idle_time_on_the_ground():
+    ad = AutoDisarm(timeout=10.0)
+    ground, air = LandedState.ON_GROUND, LandedState.IN_AIR
+    assert not ad.check(0.0, True, ground) and not ad.check(9.9, True, ground)
+    assert ad.check(10.0, True, ground)
+    assert not ad.check(10.1, True, ground)  # once, then counting again
+    assert not ad.check(15.0, True, LandedState.TAKEOFF) and not ad.check(30.0, True, air)
+    assert not ad.check(31.0, True, ground) and not ad.check(40.9, True, ground) and ad.check(41.0, True, ground)
+    assert not ad.check(50.0, False, ground) and not ad.check(70.0, True, ground) and not ad.check(79.0, True, ground)
+    off = AutoDisarm(timeout=0.0)
+    assert not any(off.check(t, True, ground) for t in (0.0, 100.0, 1000.0))
+
+
+def test_stored_fence_and_rally_items_checked():
+    fence = mission.RawItem(0, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1,
+                            20.0, 0, 0, 0, 473977420, 85455940, 0.0)
+    mission.check_stored_item(fence, mission.FENCE)
+    with pytest.raises(mission.ItemError) as err:
+        mission.check_stored_item(fence, mission.RALLY)
+    assert err.value.code == mavlink.MAV_MISSION_UNSUPPORTED
+    from dataclasses import replace
+
+    with pytest.raises(mission.ItemError) as err:
+        mission.check_stored_item(replace(fence, param1=0.0), mission.FENCE)
+    assert err.value.code == mavlink.MAV_MISSION_INVALID_PARAM1
+    rally = replace(fence, command=mavlink.MAV_CMD_NAV_RALLY_POINT, z=math.nan)
+    with pytest.raises(mission.ItemError) as err:
+        mission.check_stored_item(rally, mission.RALLY)
+    assert err.value.code == mavlink.MAV_MISSION_INVALID_PARAM7

@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_double import start_vehicle, wait_for
 from quadcosim.controller.gcs import commands, px4_modes
-from quadcosim.controller.gcs.geodesy import DEFAULT_ORIGIN, ned_to_geodetic
+from quadcosim.controller.gcs.geodesy import DEFAULT_ORIGIN, geodetic_to_ned, ned_to_geodetic
 from quadcosim.controller.gcs.vehicle_api import LandedState, MissionCommand
 from quadcosim.controller.groundlink import CAPABILITIES
 
@@ -64,9 +64,9 @@ def test_connect_checks_ground_stations_make(vehicle, gcs):
     assert command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == 0
     version = wait_for(gcs, "AUTOPILOT_VERSION")
     assert version.capabilities == CAPABILITIES
-    assert not version.capabilities & (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                                       | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-                                       | mavlink.MAV_PROTOCOL_CAPABILITY_FTP)
+    fence_rally = mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    assert version.capabilities & fence_rally == fence_rally  # stored and returned (not enforced)
+    assert not version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP
     for mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
         gcs.mav.mission_request_list_send(1, 1, mission_type)
         count = wait_for(gcs, "MISSION_COUNT", condition=lambda m, t=mission_type: m.mission_type == t)
@@ -186,16 +186,30 @@ def test_parameters_live(vehicle, gcs):
     assert statustext(gcs, "unknown parameter NO_SUCH_PARAM") is not None
 
 
-def _upload(gcs, items: list[tuple]) -> int:
-    gcs.mav.mission_count_send(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
+def _upload(gcs, items: list[tuple], mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> int:
+    gcs.mav.mission_count_send(1, 1, len(items), mission_type)
     while True:
         msg = wait_for(gcs, ["MISSION_REQUEST_INT", "MISSION_ACK"])
         assert msg is not None, "vehicle stopped asking for items"
+        assert msg.mission_type == mission_type
         if msg.get_type() == "MISSION_ACK":
             return msg.type
         frame, cmd, p1, p2, x, y, z = items[msg.seq]
-        gcs.mav.mission_item_int_send(1, 1, msg.seq, frame, cmd, 0, 1, p1, p2, 0, NAN, x, y, z,
-                                      mavlink.MAV_MISSION_TYPE_MISSION)
+        gcs.mav.mission_item_int_send(1, 1, msg.seq, frame, cmd, 0, 1, p1, p2, 0, NAN, x, y, z, mission_type)
+
+
+def _download(gcs, mission_type: int) -> list:
+    gcs.mav.mission_request_list_send(1, 1, mission_type)
+    count = wait_for(gcs, "MISSION_COUNT", condition=lambda m: m.mission_type == mission_type)
+    assert count is not None, f"no MISSION_COUNT for mission type {mission_type}"
+    got = []
+    for seq in range(count.count):
+        gcs.mav.mission_request_int_send(1, 1, seq, mission_type)
+        item = wait_for(gcs, "MISSION_ITEM_INT", condition=lambda m, s=seq: m.seq == s)
+        assert item is not None and item.mission_type == mission_type
+        got.append(item)
+    gcs.mav.mission_ack_send(1, 1, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+    return got
 
 
 def test_mission_upload_download_fly_clear(vehicle, gcs):
@@ -235,9 +249,7 @@ def test_mission_upload_download_fly_clear(vehicle, gcs):
             reached.add(msg.seq)
     assert reached == {0, 1, 2}
     assert wait_for(gcs, "MISSION_CURRENT", condition=lambda m: m.mission_state == mavlink.MISSION_STATE_COMPLETE)
-    # a fence upload is refused, a bad item is refused with its reason, clear empties the mission
-    gcs.mav.mission_count_send(1, 1, 2, mavlink.MAV_MISSION_TYPE_FENCE)
-    assert wait_for(gcs, "MISSION_ACK").type == mavlink.MAV_MISSION_UNSUPPORTED
+    # a bad item is refused with its reason, clear empties the mission
     assert _upload(gcs, [(mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_SET_SERVO, 1, 1500, 0, 0, 0)]) \
         == mavlink.MAV_MISSION_UNSUPPORTED
     assert len(veh.mission) == 3
@@ -472,3 +484,130 @@ def test_port_layout_and_bind_errors(port_offset):
         assert link.local_ports == {"gcs": 18581 + port_offset, "offboard": base + 40 + 11 + port_offset}
     with pytest.raises(ValueError, match="sysid"):
         GroundLink(0, KinematicVehicle(1), offset=port_offset)
+
+
+def test_geofence_and_rally_points_stored_and_returned(vehicle, gcs):
+    link, veh, _ = vehicle
+    connect(gcs)
+    fence_type, rally_type = mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY
+    glob = mavlink.MAV_FRAME_GLOBAL_INT
+    corners = [ned_to_geodetic([n, e, 0.0], DEFAULT_ORIGIN) for n, e in ((50, -50), (50, 50), (-50, 50), (-50, -50))]
+    fence = [(glob, mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, round(lat * 1e7), round(lon * 1e7), 0.0)
+             for lat, lon, _ in corners]
+    fence.append((glob, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 7.5, 0, round(corners[0][0] * 1e7),
+                  round(corners[2][1] * 1e7), 0.0))
+    assert _upload(gcs, fence, fence_type) == mavlink.MAV_MISSION_ACCEPTED
+    assert statustext(gcs, "not enforced") is not None
+    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    rally = [(rel, mavlink.MAV_CMD_NAV_RALLY_POINT, 0, 0, round(corners[1][0] * 1e7), round(corners[1][1] * 1e7), 12.0)]
+    assert _upload(gcs, rally, rally_type) == mavlink.MAV_MISSION_ACCEPTED
+    assert veh.mission == [] and link.mission.count == 0  # the flown mission is untouched
+    for sent, got in zip(fence, _download(gcs, fence_type), strict=True):
+        assert (got.frame, got.command, got.param1, got.x, got.y) == (sent[0], sent[1], sent[2], sent[4], sent[5])
+    (got,) = _download(gcs, rally_type)
+    assert (got.frame, got.command, got.x, got.y, got.z) == (rel, mavlink.MAV_CMD_NAV_RALLY_POINT, *rally[0][4:])
+    assert len(_download(gcs, mavlink.MAV_MISSION_TYPE_MISSION)) == 0
+    # items of the wrong kind and malformed ones are refused with the result code; the stored list stays
+    assert _upload(gcs, [(rel, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 5.0)], fence_type) \
+        == mavlink.MAV_MISSION_UNSUPPORTED
+    assert _upload(gcs, [(glob, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, NAN, 0, 0, 0, 0.0)], fence_type) \
+        == mavlink.MAV_MISSION_INVALID_PARAM1
+    assert _upload(gcs, [(rel, mavlink.MAV_CMD_NAV_RALLY_POINT, 0, 0, 0, 0, NAN)], rally_type) \
+        == mavlink.MAV_MISSION_INVALID_PARAM7
+    assert len(link.mission.stored[fence_type]) == 5 and len(link.mission.stored[rally_type]) == 1
+    # clear one type, then all
+    gcs.mav.mission_clear_all_send(1, 1, rally_type)
+    assert wait_for(gcs, "MISSION_ACK", condition=lambda m: m.mission_type == rally_type).type == 0
+    assert len(_download(gcs, rally_type)) == 0 and len(_download(gcs, fence_type)) == 5
+    gcs.mav.mission_clear_all_send(1, 1, mavlink.MAV_MISSION_TYPE_ALL)
+    assert wait_for(gcs, "MISSION_ACK", condition=lambda m: m.mission_type == mavlink.MAV_MISSION_TYPE_ALL).type == 0
+    assert len(_download(gcs, fence_type)) == 0
+    gcs.mav.mission_count_send(1, 1, 1, 7)  # no such mission type
+    assert wait_for(gcs, "MISSION_ACK", condition=lambda m: m.mission_type == 7).type == mavlink.MAV_MISSION_UNSUPPORTED
+
+
+def test_reposition_flies_the_leader_to_a_global_position(vehicle, gcs):
+    link, veh, _ = vehicle
+    connect(gcs)
+    lat, lon, _ = ned_to_geodetic([4.0, -3.0, 0.0], DEFAULT_ORIGIN)
+    refused = command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, lat, lon, DEFAULT_ORIGIN[2] + 3.0)
+    assert refused.result == mavlink.MAV_RESULT_DENIED  # on the ground
+    assert statustext(gcs, "take off first") is not None
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert command(gcs, mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, DEFAULT_ORIGIN[2] + 2.0).result == 0
+    assert wait_for(gcs, "EXTENDED_SYS_STATE", 8.0, lambda m: m.landed_state == LandedState.IN_AIR)
+    # COMMAND_LONG: degrees and metres AMSL, yaw π/2 rad; its float32 fields hold latitude to ~0.5 m only
+    ack = command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.pi / 2, lat, lon, DEFAULT_ORIGIN[2] + 3.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    lat32, lon32 = (struct.unpack("<f", struct.pack("<f", v))[0] for v in (lat, lon))
+    expected = geodetic_to_ned(lat32, lon32, DEFAULT_ORIGIN[2] + 3.0, DEFAULT_ORIGIN)
+    assert veh.target == pytest.approx(expected, abs=1e-6) and veh.yaw == pytest.approx(math.pi / 2)
+    assert expected == pytest.approx([4.0, -3.0, -3.0], abs=0.5)
+    # COMMAND_INT: degE7, to the centimetre
+    gcs.mav.command_int_send(1, 1, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
+                             -1, 1, 0, math.pi / 2, round(lat * 1e7), round(lon * 1e7), DEFAULT_ORIGIN[2] + 3.0)
+    ack = wait_for(gcs, "COMMAND_ACK", condition=lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert veh.target == pytest.approx([4.0, -3.0, -3.0], abs=0.02)
+    hb = wait_for(gcs, "HEARTBEAT", condition=lambda m: m.get_srcSystem() == 1)
+    assert px4_modes.decode_custom_mode(hb.custom_mode) == (px4_modes.MainMode.AUTO, px4_modes.AutoSubMode.LOITER)
+    there = wait_for(gcs, "LOCAL_POSITION_NED", 10.0,
+                     lambda m: math.dist((m.x, m.y, m.z), (4.0, -3.0, -3.0)) < 0.1)
+    assert there is not None
+    # COMMAND_INT in the relative frame, horizontal fields unset (INT32_MAX) and yaw NaN: only the altitude moves
+    gcs.mav.command_int_send(1, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
+                             -1, 1, 0, NAN, commands.INT_UNSET, commands.INT_UNSET, 5.0)
+    ack = wait_for(gcs, "COMMAND_ACK", condition=lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert veh.target == pytest.approx([4.0, -3.0, -5.0], abs=0.02) and veh.yaw == pytest.approx(math.pi / 2)
+    # NaN altitude keeps it; a new north/east and a speed
+    lat2, lon2, _ = ned_to_geodetic([-2.0, 1.0, 0.0], DEFAULT_ORIGIN)
+    gcs.mav.command_int_send(1, 1, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
+                             1.5, 1, 0, NAN, round(lat2 * 1e7), round(lon2 * 1e7), NAN)
+    assert wait_for(gcs, "COMMAND_ACK", condition=lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION).result == 0
+    assert veh.target == pytest.approx([-2.0, 1.0, -5.0], abs=0.02)
+    name, position, yaw, speed = [c for c in veh.calls if c[0] == "reposition"][-1]
+    assert position[:2] == pytest.approx([-2.0, 1.0], abs=0.02) and math.isnan(position[2])
+    assert (name, yaw, speed) == ("reposition", None, 1.5)
+    wait_for(gcs, "ATTITUDE", 5.0, lambda m: abs(m.yaw - math.pi / 2) < 1e-3)  # the double turns at once
+    relative = mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE | mavlink.MAV_DO_REPOSITION_FLAGS_RELATIVE_YAW
+    assert command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, relative, 0, math.pi, NAN, NAN, NAN).result == 0
+    assert veh.yaw == pytest.approx(-math.pi / 2)  # π/2 + π, wrapped to (−π, π]
+    assert veh.target == pytest.approx([-2.0, 1.0, -5.0], abs=0.02)
+    # malformed or unsafe: DENIED with a reason
+    bad_lat = command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, 123.0, lon, NAN)
+    assert bad_lat.result == mavlink.MAV_RESULT_DENIED
+    assert statustext(gcs, "out of range") is not None
+    below = command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, NAN, NAN, DEFAULT_ORIGIN[2] - 5.0)
+    assert below.result == mavlink.MAV_RESULT_DENIED and statustext(gcs, "below home") is not None
+    gcs.mav.command_int_send(1, 1, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
+                             -1, 1, 0, NAN, 0, 0, -3.0)
+    ack = wait_for(gcs, "COMMAND_ACK", condition=lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+    assert veh.target == pytest.approx([-2.0, 1.0, -5.0], abs=0.02)  # refusals changed nothing
+
+
+def test_auto_disarm_when_armed_idle_on_the_ground(vehicle, gcs):
+    link, veh, _ = vehicle
+    connect(gcs)
+    assert link.params.value("COM_DISARM_PRFLT") == 10.0  # PX4's default [s]
+    gcs.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert wait_for(gcs, "PARAM_VALUE", condition=lambda m: m.param_id == "COM_DISARM_PRFLT").param_value == 1.0
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    armed_at = veh.t
+    text = statustext(gcs, "auto-disarm", 5.0)
+    assert text is not None and "COM_DISARM_PRFLT" in text.text and text.severity == mavlink.MAV_SEVERITY_WARNING
+    assert not veh.armed and veh.t - armed_at >= 1.0  # simulation seconds
+    assert wait_for(gcs, "HEARTBEAT", condition=lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    # a take-off in time keeps it armed; in the air there is no auto-disarm
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert command(gcs, mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, DEFAULT_ORIGIN[2] + 2.0).result == 0
+    assert wait_for(gcs, "EXTENDED_SYS_STATE", 8.0, lambda m: m.landed_state == LandedState.IN_AIR)
+    assert statustext(gcs, "auto-disarm", 1.5) is None and veh.armed
+    # off (<= 0): armed on the ground stays armed
+    gcs.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", -1.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert wait_for(gcs, "PARAM_VALUE", condition=lambda m: m.param_id == "COM_DISARM_PRFLT").param_value == -1.0
+    assert command(gcs, mavlink.MAV_CMD_NAV_LAND).result == 0
+    assert wait_for(gcs, "EXTENDED_SYS_STATE", 10.0, lambda m: m.landed_state == LandedState.ON_GROUND)
+    assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert statustext(gcs, "auto-disarm", 1.5) is None and veh.armed
