@@ -30,7 +30,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from quadcosim import hil
+from quadcosim import hil, waiting
 from quadcosim.fmu.build import ensure_fmu
 from quadcosim.gateway.config import config_from_mapping
 from quadcosim.ports import free_offset
@@ -94,7 +94,7 @@ def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
     controls = [omega_frac] * 4
     unpack_time = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION].unpack_from
     while socks:
-        for fd, _ in poller.poll(1000):
+        for fd, _ in waiting.poll(poller, 1000):
             s = socks[fd]
             try:
                 data = s.recv(65536)
@@ -273,7 +273,7 @@ def _team_autopilot(ports: list[int], sysids: list[int], compute_s: float, omega
     stamps: list[int | None] = [None] * len(socks)
     alive = len(socks)
     while alive:
-        for fd, _ in poller.poll(1000):
+        for fd, _ in waiting.poll(poller, 1000):
             k = index[fd]
             try:
                 data = socks[k].recv(65536)

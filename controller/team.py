@@ -38,6 +38,7 @@ Run config (TOML, all paths relative to the working directory, which is the resu
     frame_timeout = 30.0           # s wall, waiting for a frame set before giving up
     broadcast_wait = 30.0          # s wall, waiting for an obstacle broadcast before going on
     ground_links = false           # one GroundLink per team vehicle (PX4-style UDP to ground stations)
+    spin_wait = 0.0005             # s wall: non-blocking polls before a lockstep wait blocks (quadcosim.waiting)
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadcosim import ports
+from quadcosim import ports, waiting
 from quadcosim.geo import Home
 
 from .autopilot import HilClient, LinkClosed
@@ -86,6 +87,7 @@ class RunConfig:
     frame_timeout: float = 30.0
     broadcast_wait: float = 30.0
     ground_links: bool = False
+    spin_wait: float = waiting.DEFAULT_SPIN
 
 
 def load_run_config(path: str | Path) -> RunConfig:
@@ -180,9 +182,11 @@ class FleetLink:
         (:class:`RunEnded`), not a failure.
     """
 
-    def __init__(self, clients: Sequence[HilClient], frame_timeout: float = 30.0, end_grace_usec: int | None = None) -> None:
+    def __init__(self, clients: Sequence[HilClient], frame_timeout: float = 30.0, end_grace_usec: int | None = None,
+                 spin_wait: float = waiting.DEFAULT_SPIN) -> None:
         self.clients = list(clients)
         self.frame_timeout = frame_timeout
+        self.spin_wait = spin_wait  # s wall, see quadcosim.waiting
         #: real time: a link closed after this time is the end of the run, not a failure
         self.end_grace_usec = end_grace_usec
         self.poller = select.poll()
@@ -220,7 +224,7 @@ class FleetLink:
             if waited > limit:
                 missing = ", ".join(c.name for c in clients if not c.fresh)
                 raise TimeoutError(f"no sensor frames from {missing} for {limit:g} s (t = {clients[0].t:.3f} s)")
-            for fd, _ev in self.poller.poll(min(100.0, (limit - waited) * 1000.0 + 1.0)):
+            for fd, _ev in waiting.poll(self.poller, min(100.0, (limit - waited) * 1000.0 + 1.0), self.spin_wait):
                 c = self.by_fd[fd]
                 try:
                     if c.receive():
@@ -467,7 +471,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
         grace = None if lockstep else max(0, end_usec - int(0.5e6))
-        fleet = FleetLink(clients, cfg.frame_timeout, grace)
+        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait)
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
         ground = scenario.start == "ground"
         climb = planner.climb_time if ground else 0.0

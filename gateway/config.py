@@ -24,6 +24,7 @@ Schema (units beside every value; all keys optional unless marked)
     end_time = 60.0            # s sim time: stop there (absent = run until stopped)
     heartbeat_rate = 1.0       # Hz sim time
     state_every = 1            # send HIL_STATE_QUATERNION every N steps
+    spin_wait = 0.0005         # s wall, lockstep: non-blocking polls before a wait blocks (quadcosim.waiting)
     fmu = "path/Quadrotor.fmu" # default: built by quadcosim.fmu.build.ensure_fmu()
     ready_file = "path.json"   # written once every vehicle listens (see quadcosim.gateway.server)
     summary_file = "path.json" # written at exit: counters and end state per vehicle
@@ -76,6 +77,7 @@ from typing import Any
 
 from quadcosim.geo import Home
 from quadcosim.ports import HIL_BASE
+from quadcosim import waiting
 
 from .sensors import SensorConfig
 
@@ -187,6 +189,7 @@ class GatewayConfig:
     end_time: float | None = None
     heartbeat_rate: float = 1.0
     state_every: int = 1
+    spin_wait: float = waiting.DEFAULT_SPIN
     fmu: Path | None = None
     ready_file: Path | None = None
     summary_file: Path | None = None
@@ -454,6 +457,7 @@ def config_from_mapping(raw: Mapping[str, Any], source: str = "gateway config") 
         end_time=end_time,
         heartbeat_rate=g.number("heartbeat_rate", 1.0, lo=0.0, lo_open=True, unit="Hz"),
         state_every=g.integer("state_every", 1, lo=1),
+        spin_wait=g.number("spin_wait", waiting.DEFAULT_SPIN, lo=0.0, hi=0.01, unit="s"),
         fmu=g.path_("fmu"),
         ready_file=g.path_("ready_file"),
         summary_file=g.path_("summary_file"),

@@ -51,6 +51,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from quadcosim import waiting
+
 from .config import GatewayConfig
 from .control import ControlError, LineBuffer, RealTimeControl
 from .vehicle import VehicleSim
@@ -330,7 +332,7 @@ class _Server:
                 for link in self.links:
                     if link.client is not None and not link.done:
                         timeout = min(timeout, max(0.0, link.last_send + resend_after - now))
-                events = poll(timeout * 1000.0)
+                events = waiting.poll(self.poller, timeout * 1000.0, cfg.spin_wait)
             for fd, event in events:
                 entry = fds.get(fd)
                 if entry is None:

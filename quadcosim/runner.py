@@ -45,7 +45,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from quadcosim import ports, results
+from quadcosim import ports, results, waiting
 from quadcosim.gateway.control import MAX_SPEED
 from quadcosim.scenario import Scenario, dump_scenario, load_scenario, replace_in
 
@@ -155,6 +155,15 @@ def gateway_configs(scenario: Scenario, offset: int, processes: int = 1, realtim
             "vehicle": [_vehicle_table(scenario, i) for i in group],
         })  # fmt: skip
     return out
+
+
+def lockstep_spin(processes: int) -> float:
+    """Spin before a lockstep wait blocks [s] (:mod:`quadcosim.waiting`) for a run of ``processes``.
+
+    Spinning pays only while every lockstep process has a core of its own; with more processes
+    than cores a spinning process takes the core its peer needs, so the wait blocks at once.
+    """
+    return waiting.DEFAULT_SPIN if processes <= (os.cpu_count() or 1) else 0.0
 
 
 def traffic_port(offset: int) -> int:
@@ -375,9 +384,12 @@ def run_scenario(
     from quadcosim.gateway.config import config_from_mapping, dump_config
 
     fmu = ensure_fmu()  # built once here, not by every gateway process at once
+    gw_mappings = gateway_configs(sc, offset, gateway_processes, sc.mode == "realtime", sc.speed)
+    spin = lockstep_spin(len(gw_mappings) + 1 + (1 if sc.moving_obstacles else 0))
     gw_files = []
-    for k, mapping in enumerate(gateway_configs(sc, offset, gateway_processes, sc.mode == "realtime", sc.speed)):
+    for k, mapping in enumerate(gw_mappings):
         mapping["gateway"]["fmu"] = str(fmu)
+        mapping["gateway"]["spin_wait"] = spin
         cfg = config_from_mapping(mapping, f"gateway config {k}")
         path = work / f"gateway{k}.toml"
         path.write_text(dump_config(cfg), encoding="utf-8")
@@ -386,6 +398,7 @@ def run_scenario(
         scenario=results.SCENARIO_FILE, port_offset=offset, traffic_port=traffic_port(offset),
         controller=sc.controller, raw_dir=results.RAW_DIR, status_file=f"{WORK_DIR}/status.json",
         frame_timeout=GIVE_UP_AFTER if sc.mode == "lockstep" else 3600.0, ground_links=ground_links,
+        spin_wait=spin,
     )  # fmt: skip
     (work / "run.toml").write_text(dump_run_config(run_cfg), encoding="utf-8")
 
