@@ -249,6 +249,11 @@ class _Server:
         if not data:
             self._drop_client(link, "disconnected")
             return False
+        if link.done:
+            # Past the end time nothing more is flown or logged: whether a last answer arrives
+            # before the other vehicles end is a matter of timing, and reruns must be identical.
+            link.sim.counters["bytes_after_end"] += len(data)
+            return True
         link.sim.receive(data, now)
         return True
 

@@ -136,6 +136,7 @@ class VehicleSim:
         # The command applied over the next step [rad/s]; the initial rotor speed until the first answer.
         w0 = float(params.get("omega0", 0.0))
         self.command = [w0, w0, w0, w0]
+        self._last_applied = self.command  # the command of the last step taken
         self._good_controls = [w0 / self.omega_max if self.omega_max > 0 else 0.0] * 4
         self.last_frames = b""
         self.last_command_wall = time.monotonic()
@@ -145,7 +146,7 @@ class VehicleSim:
         self._hb_last = -1
         self._state_every = config.state_every
         self.counters: dict[str, int] = dict(
-            steps=0, sensor_frames=0, resends=0, frames_sent=0, bytes_in=0, actuator_received=0,
+            steps=0, sensor_frames=0, resends=0, frames_sent=0, bytes_in=0, bytes_after_end=0, actuator_received=0,
             actuator_accepted=0, stale_answers=0, future_answers=0, duplicate_answers=0,
             heartbeats_received=0, controls_clamped=0, controls_nonfinite=0, disarmed_answers=0,
             connections=0, disconnects=0, motor_cuts=0,
@@ -292,6 +293,7 @@ class VehicleSim:
         if self._csv is not None and self.step_index % self._csv_every == 0:
             self._write_row(t)
         plant.set_rotor_commands(self.command)
+        self._last_applied = self.command
         if self.disturbances.active_any:
             force, torque = self.disturbances.over_step(t, self.dt)
             plant.set_disturbance(force, torque)
@@ -303,8 +305,9 @@ class VehicleSim:
         self.counters["steps"] += 1
         self.answered = False
 
-    def _write_row(self, t: float) -> None:
-        """Hold the telemetry row of time ``t`` [s] (state before the step, command over it)."""
+    def _write_row(self, t: float, command: list[float] | None = None) -> None:
+        """Hold the telemetry row of time ``t`` [s] (state before the step, ``command`` over it;
+        default the command the next step applies)."""
         n = self._rows_n
         if n == TELEMETRY_BATCH:
             self.write_pending()
@@ -312,7 +315,7 @@ class VehicleSim:
         row = self._rows[n]
         row[0] = t
         row[1 : 1 + _N_OUT] = self.plant.outputs_view()
-        row[1 + _N_OUT :] = self.command
+        row[1 + _N_OUT :] = self.command if command is None else command
         self._rows_n = n + 1
 
     @property
@@ -358,7 +361,9 @@ class VehicleSim:
         """Write the final telemetry row, flush and close files, free the FMU (idempotent)."""
         if self._csv is not None:
             if self.plant._fmu is not None and self.step_index % self._csv_every == 0:
-                self._write_row(self.t)
+                # No step follows the last row; it holds the last applied command, not an answer
+                # that may or may not have arrived before the end (which would make reruns differ).
+                self._write_row(self.t, self._last_applied)
             self.write_pending()
             self._csv.close()
             self._csv = None
