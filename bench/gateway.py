@@ -74,9 +74,9 @@ def round_trip_floor(n: int = 20000) -> float:
     return statistics.median(runs)
 
 
-def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
-    """Answer every HIL_STATE_QUATERNION at once with a constant command, on every link, until all close."""
-    socks, parsers, encs = {}, {}, {}
+def _connect_links(ports: list[int], sysids: list[int]) -> list[tuple[socket.socket, hil.FrameParser, hil.Encoder]]:
+    """Connect an autopilot link to each gateway port (retrying until it listens): socket, parser, encoder."""
+    links = []
     for port, sysid in zip(ports, sysids):
         for _ in range(500):
             try:
@@ -85,9 +85,16 @@ def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
             except OSError:
                 time.sleep(0.01)
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        socks[s.fileno()] = s
-        parsers[s.fileno()] = hil.FrameParser(accept_sysid=sysid, accept_msgids=(hil.MSG_HIL_STATE_QUATERNION,))
-        encs[s.fileno()] = hil.Encoder(sysid, hil.AUTOPILOT_COMPONENT_ID)
+        parser = hil.FrameParser(accept_sysid=sysid, accept_msgids=(hil.MSG_HIL_STATE_QUATERNION,))
+        links.append((s, parser, hil.Encoder(sysid, hil.AUTOPILOT_COMPONENT_ID)))
+    return links
+
+
+def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
+    """Answer every HIL_STATE_QUATERNION at once with a constant command, on every link, until all close."""
+    socks, parsers, encs = {}, {}, {}
+    for s, parser, enc in _connect_links(ports, sysids):
+        socks[s.fileno()], parsers[s.fileno()], encs[s.fileno()] = s, parser, enc
     poller = select.poll()
     for fd in socks:
         poller.register(fd, select.POLLIN)
@@ -250,18 +257,7 @@ def three_vehicles(fmu, steps: int, one_process: bool) -> float:
 
 def _team_autopilot(ports: list[int], sysids: list[int], compute_s: float, omega_frac: float, result) -> None:
     """Gather every vehicle's frame set, busy-wait ``compute_s``, answer all; report the waits."""
-    socks, parsers, encs = [], [], []
-    for port, sysid in zip(ports, sysids):
-        for _ in range(500):
-            try:
-                s = socket.create_connection(("127.0.0.1", port))
-                break
-            except OSError:
-                time.sleep(0.01)
-        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        socks.append(s)
-        parsers.append(hil.FrameParser(accept_sysid=sysid, accept_msgids=(hil.MSG_HIL_STATE_QUATERNION,)))
-        encs.append(hil.Encoder(sysid, hil.AUTOPILOT_COMPONENT_ID))
+    socks, parsers, encs = (list(x) for x in zip(*_connect_links(ports, sysids)))
     index = {s.fileno(): k for k, s in enumerate(socks)}
     poller = select.poll()
     for s in socks:

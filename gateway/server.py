@@ -237,6 +237,22 @@ class _Server:
             link.sent_step = sim.step_index
             self._send(link, sim.sensor_frames())
 
+    def _readable_client(self, fd: int, event: int) -> _Link | None:
+        """Serve one poll event: listeners and the control channel here, queued output flushed;
+        the client link when it has bytes (or a hang-up) to read, else None."""
+        entry = self.fds.get(fd)
+        if entry is None:
+            return None
+        kind, link = entry
+        if kind != "client":
+            self._dispatch_other(kind, link)
+            return None
+        if event & select.POLLOUT:
+            self._flush(link)
+        if event & (select.POLLIN | select.POLLHUP | select.POLLERR):
+            return link
+        return None
+
     def _read(self, link: _Link, now: float) -> bool:
         """Receive what the autopilot sent; False when the connection closed."""
         try:
@@ -319,7 +335,6 @@ class _Server:
     def run_lockstep(self) -> None:
         cfg = self.config
         poll = self.poller.poll
-        fds = self.fds
         resend_after = cfg.resend_after
         for link in self.links:
             link.done = self._end_reached(link.sim)
@@ -339,16 +354,8 @@ class _Server:
                         timeout = min(timeout, max(0.0, link.last_send + resend_after - now))
                 events = waiting.poll(self.poller, timeout * 1000.0, cfg.spin_wait)
             for fd, event in events:
-                entry = fds.get(fd)
-                if entry is None:
-                    continue
-                kind, link = entry
-                if kind != "client":
-                    self._dispatch_other(kind, link)
-                    continue
-                if event & select.POLLOUT:
-                    self._flush(link)
-                if not event & (select.POLLIN | select.POLLHUP | select.POLLERR):
+                link = self._readable_client(fd, event)
+                if link is None:
                     continue
                 now = time.monotonic()
                 if not self._read(link, now) or link.done:
@@ -440,16 +447,8 @@ class _Server:
                 if timeout > 0.0 and self._deferred and self._idle():
                     timeout = 0.0
             for fd, event in poll(timeout * 1000.0):
-                entry = fds.get(fd)
-                if entry is None:
-                    continue
-                kind, link = entry
-                if kind != "client":
-                    self._dispatch_other(kind, link)
-                    continue
-                if event & select.POLLOUT:
-                    self._flush(link)
-                if event & (select.POLLIN | select.POLLHUP | select.POLLERR):
+                link = self._readable_client(fd, event)
+                if link is not None:
                     self._read(link, time.monotonic())
             now = time.monotonic()
             if paused or ctl.version != version or now < deadline:
