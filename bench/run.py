@@ -63,7 +63,7 @@ def _per_step(t: dict) -> dict[str, float]:
     """The controller's time per team step [µs] by part (wall clock), and its CPU time per step."""
     c = t.get("controller", {})
     steps = max(1, int(c.get("steps", 0) or 1))
-    parts = ("wall", "wait", "traffic", "planner", "cascades", "io", "cpu")
+    parts = ("wall", "wait", "receive", "traffic", "planner", "cascades", "io", "cpu")
     return {k: 1e6 * float(c.get(k, 0.0)) / steps for k in parts}
 
 
@@ -71,7 +71,7 @@ def _line(label: str, t: dict) -> str:
     p = _per_step(t)
     rss = sum(t.get("peak_rss_mb", {}).values())
     return (f"{label:<34} x{t['real_time_factor']:6.2f} real time  {t['wall_time_s']:6.2f} s wall for {t['sim_time_s']:g} s  "
-            f"per step {p['wall']:7.0f} us = wait {p['wait']:5.0f} + planner {p['planner']:5.0f} + cascades {p['cascades']:5.0f} "
+            f"per step {p['wall']:7.0f} us = wait {p['wait']:5.0f} (receiving {p['receive']:4.0f}) + planner {p['planner']:5.0f} + cascades {p['cascades']:5.0f} "
             f"+ I/O {p['io']:5.0f} (+ rest {p['wall'] - p['wait'] - p['planner'] - p['cascades'] - p['io'] - p['traffic']:4.0f}); "
             f"controller CPU {p['cpu']:5.0f} us/step  "
             f"RSS {rss:6.1f} MB = {t['rss_mb_per_vehicle']:5.1f} MB/vehicle")  # fmt: skip

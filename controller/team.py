@@ -191,10 +191,14 @@ class FleetLink:
         self.end_grace_usec = end_grace_usec
         self.poller = select.poll()
         self.by_fd = {}
-        for c in self.clients:
+        self.index = {}
+        for i, c in enumerate(self.clients):
             self.poller.register(c.fileno(), select.POLLIN)
             self.by_fd[c.fileno()] = c
+            self.index[c.fileno()] = i
+        #: wall time [s] in gather, and the part of it spent reading and decoding frames
         self.wait_time = 0.0
+        self.receive_time = 0.0
 
     def gather(self, need_all: bool = True, timeout: float | None = None) -> list[int]:
         """Wait until every client (or, with ``need_all=False``, any) has a fresh frame set.
@@ -211,12 +215,16 @@ class FleetLink:
         t0 = time.monotonic()
         limit = self.frame_timeout if timeout is None else timeout
         clients = self.clients
+        index = self.index
+        # counted as they come (one pass per gather, not one per poll: teams may be large)
+        is_fresh = [c.fresh for c in clients]
+        count = sum(is_fresh)
+        want = len(clients) if need_all else 1
         while True:
-            fresh = [i for i, c in enumerate(clients) if c.fresh]
-            if (len(fresh) == len(clients)) if need_all else fresh:
+            if count >= want:
                 self.wait_time += time.monotonic() - t0
-                return fresh
-            if all(c.closed and not c.fresh for c in clients):
+                return [i for i, f in enumerate(is_fresh) if f]
+            if not self.by_fd and all(c.closed and not c.fresh for c in clients):
                 if self.end_grace_usec is not None and all(c.time_usec >= self.end_grace_usec for c in clients):
                     raise RunEnded("every gateway ended its run")
                 raise LinkClosed(f"every gateway closed its HIL link (t = {clients[0].t:.3f} s)")
@@ -227,13 +235,24 @@ class FleetLink:
             for fd, _ev in waiting.poll(self.poller, min(100.0, (limit - waited) * 1000.0 + 1.0), self.spin_wait):
                 c = self.by_fd[fd]
                 try:
-                    if c.receive():
+                    r0 = time.perf_counter()
+                    got = c.receive()
+                    self.receive_time += time.perf_counter() - r0
+                    if got:
                         c.answer_repeat()
+                        i = index[fd]
+                        if not is_fresh[i] and c.fresh:
+                            is_fresh[i] = True
+                            count += 1
                 except LinkClosed:
                     # A gateway at its end time closes the link right after its last frame
                     # set; that set is still to be answered, the others still to be gathered.
                     self.poller.unregister(fd)
                     del self.by_fd[fd]
+                    i = index[fd]
+                    if not is_fresh[i] and c.fresh:
+                        is_fresh[i] = True
+                        count += 1
                     if c.fresh:
                         continue
                     if self.end_grace_usec is not None and c.time_usec >= self.end_grace_usec:
@@ -282,6 +301,8 @@ class TeamTiming:
     steps: int = 0
     wall: float = 0.0
     wait: float = 0.0
+    #: the part of ``wait`` spent reading and decoding the frames that came in
+    receive: float = 0.0
     planner: float = 0.0
     cascades: float = 0.0
     traffic: float = 0.0
@@ -292,7 +313,7 @@ class TeamTiming:
     cpu: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
-        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "planner", "cascades", "traffic", "io", "cpu")}
+        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "receive", "planner", "cascades", "traffic", "io", "cpu")}
         if self.steps:
             d["per_step_us"] = 1e6 * self.wall / self.steps
             d["per_step_control_us"] = 1e6 * (self.planner + self.cascades) / self.steps
@@ -542,6 +563,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         timing.cpu = time.process_time() - cpu0
         if fleet is not None:
             timing.wait = fleet.wait_time
+            timing.receive = fleet.receive_time
         for lg in logs:
             lg.close()
         for c in clients:

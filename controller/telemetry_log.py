@@ -11,13 +11,17 @@ Columns (as :mod:`quadcosim.results` merges them with the gateway's plant CSV)::
 
 ``t`` is written as ``time_usec / 1e6`` of the sensor frame, which is the time key the merge
 joins on. Numbers are written with ``repr`` (shortest round-trip text), so two identical runs
-give identical files.
+give identical files. While the run flies the rows are spooled binary (:mod:`quadcosim.spool`);
+the CSV is written when the log closes.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TextIO
+
+from quadcosim.spool import RowSpool
+
+from .planner import MODES as PLANNER_MODES
 
 COLUMNS: tuple[str, ...] = (
     "t", "x_ref", "y_ref", "z_ref", "phi_ref", "theta_ref", "psi_ref",
@@ -25,7 +29,8 @@ COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 
 
-_ROW = ",".join(["%r"] * (len(COLUMNS) - 1)) + ",%s\n"
+#: what the ``mode`` column may hold: the climb of a ground start, then the planner's modes
+MODES: tuple[str, ...] = ("takeoff", *PLANNER_MODES)
 
 
 def _floats(values) -> list[float]:
@@ -36,6 +41,9 @@ def _floats(values) -> list[float]:
 
 class ControlLog:
     """Writes one vehicle's control CSV.
+
+    Rows are held as numbers in a :class:`~quadcosim.spool.RowSpool` while the run flies and
+    become text at :meth:`close`, so the formatting costs nothing on the lockstep's path.
 
     Parameters
     ----------
@@ -52,57 +60,49 @@ class ControlLog:
         if isinstance(every, bool) or not isinstance(every, int) or every < 1:
             raise ValueError(f"every must be an integer >= 1 (write every n-th step), got {every!r}")
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.every = every
         self.dt_usec = int(round(dt * 1e6))
-        self._f: TextIO | None = open(self.path, "w", encoding="ascii", buffering=1 << 16)  # noqa: SIM115
-        self._f.write(",".join(COLUMNS) + "\n")
-        #: formatted rows not yet handed to the file (written in chunks of CHUNK_ROWS)
-        self._rows: list[str] = []
-        self.rows = 0
+        self._spool: RowSpool | None = RowSpool(self.path, COLUMNS, {len(COLUMNS) - 1: MODES})
+        self._mode_index = {m: self._spool.label_index(len(COLUMNS) - 1, m) for m in MODES}
 
-    #: rows buffered before one write to the file
-    CHUNK_ROWS = 256
+    @property
+    def rows(self) -> int:
+        """Rows written so far."""
+        return self._spool.rows if self._spool is not None else self._rows_at_close
+
+    _rows_at_close = 0
 
     def write(self, time_usec: int, pos_ref, att_ref, commands, omega, mode: str) -> None:
         """Add the row of the step answering the sensor frame stamped ``time_usec`` [µs].
 
-        ``pos_ref`` (3,) [m], ``att_ref`` (3,) [rad], ``commands`` (U1..U4), ``omega`` (4,) [rad/s].
+        ``pos_ref`` (3,) [m], ``att_ref`` (3,) [rad], ``commands`` (U1..U4), ``omega`` (4,) [rad/s],
+        ``mode`` one of :data:`MODES`.
         """
-        if self._f is None:
-            return
-        if self.every > 1 and (time_usec // self.dt_usec) % self.every:
-            return
-        self._add(_ROW % (time_usec / 1e6, *_floats(pos_ref), *_floats(att_ref), *_floats(commands), *_floats(omega), mode))
+        x, y, z = _floats(pos_ref)
+        self.write_values(time_usec, x, y, z, (*_floats(att_ref), *_floats(commands), *_floats(omega)), mode)
 
     def write_values(self, time_usec: int, x_ref: float, y_ref: float, z_ref: float, values: tuple, mode: str) -> None:
         """:meth:`write` on plain floats (the same bytes): ``values`` are the 11 floats
-        (φ_d, θ_d, ψ_d [rad], U1, U2, U3 [N], U4 [N·m], Ω1…Ω4 [rad/s]) of ``Cascade.step_values``."""
-        if self._f is None:
+        (φ_d, θ_d, ψ_d [rad], U1, U2, U3 [N], U4 [N·m], Ω1…Ω4 [rad/s]) of ``Cascade.step_values``.
+
+        Raises
+        ------
+        ValueError
+            ``mode`` is not one of :data:`MODES`.
+        """
+        spool = self._spool
+        if spool is None:
             return
         if self.every > 1 and (time_usec // self.dt_usec) % self.every:
             return
-        self._add(_ROW % (time_usec / 1e6, x_ref, y_ref, z_ref, *values, mode))
-
-    def _add(self, row: str) -> None:
-        rows = self._rows
-        rows.append(row)
-        self.rows += 1
-        if len(rows) >= self.CHUNK_ROWS:
-            self._f.write("".join(rows))  # type: ignore[union-attr]
-            rows.clear()
-
-    def flush(self) -> None:
-        """Hand every buffered row to the file and flush it."""
-        if self._f is not None:
-            if self._rows:
-                self._f.write("".join(self._rows))
-                self._rows.clear()
-            self._f.flush()
+        m = self._mode_index.get(mode)
+        if m is None:
+            m = spool.label_index(len(COLUMNS) - 1, mode)  # raises, naming the allowed modes
+        spool.add((time_usec / 1e6, x_ref, y_ref, z_ref, *values, m))
 
     def close(self) -> None:
-        """Write what is buffered, then close (idempotent)."""
-        if self._f is not None:
-            self.flush()
-            self._f.close()
-            self._f = None
+        """Write the CSV, then release the spool (idempotent)."""
+        if self._spool is not None:
+            self._rows_at_close = self._spool.rows
+            self._spool.close()
+            self._spool = None

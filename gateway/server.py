@@ -60,8 +60,8 @@ from .vehicle import VehicleSim
 log = logging.getLogger(__name__)
 
 _POLL_CAP = 0.1  # s: longest poll, so a stop request is seen promptly
+_CHECK_PERIOD = 0.005  # s wall: lockstep re-sends and time-outs are checked this often at most
 _RECV_SIZE = 1 << 16
-_IDLE_ROWS = 2  # telemetry rows formatted per idle turn: short, so an answer waits little
 _CLOSE_DRAIN = 1.0  # s wall: at exit, wait this long at most for autopilots to close their end
 
 
@@ -126,8 +126,6 @@ class _Server:
         self.on_control = on_control
         self.control_fd = control_fd
         self._lines = LineBuffer()
-        self._idle_next = 0
-        self._deferred = False  # some vehicle writes telemetry (rows formatted when idle)
         if control_fd is not None:
             self.fds[control_fd] = ("control", None)
             self.poller.register(control_fd, select.POLLIN)
@@ -140,7 +138,6 @@ class _Server:
                     sim.close()
                     raise
                 link = _Link(sim, listener)
-                self._deferred = self._deferred or sim.writes_telemetry
                 self.links.append(link)
                 self._register(listener, "listen", link, select.POLLIN)
         except BaseException:
@@ -314,18 +311,6 @@ class _Server:
         elif kind == "control":
             self._read_control()
 
-    def _idle(self) -> bool:
-        """Do a little deferred work (telemetry rows) of one vehicle; False when there is none."""
-        links = self.links
-        n = len(links)
-        for k in range(n):
-            link = links[(self._idle_next + k) % n]
-            if link.sim.pending_rows:
-                link.sim.write_pending(_IDLE_ROWS)
-                self._idle_next = (self._idle_next + k + 1) % n
-                return True
-        return False
-
     # -- lockstep ------------------------------------------------------------------------------
 
     def _end_reached(self, sim: VehicleSim) -> bool:
@@ -334,25 +319,20 @@ class _Server:
 
     def run_lockstep(self) -> None:
         cfg = self.config
-        poll = self.poller.poll
-        resend_after = cfg.resend_after
-        for link in self.links:
+        links = self.links
+        for link in links:
             link.done = self._end_reached(link.sim)
-        while not self.stop.is_set():
-            if all(link.done for link in self.links):
-                return
-            # Deferred work only while no autopilot is waiting on us.
-            events = poll(0) if self._deferred else ()
-            if not events:
-                if self._idle():
-                    self._lockstep_timeouts()
-                    continue
-                now = time.monotonic()
-                timeout = _POLL_CAP
-                for link in self.links:
-                    if link.client is not None and not link.done:
-                        timeout = min(timeout, max(0.0, link.last_send + resend_after - now))
-                events = waiting.poll(self.poller, timeout * 1000.0, cfg.spin_wait)
+        running = sum(not link.done for link in links)
+        # Re-sends and time-outs are checked every `period` of wall time, not after every event:
+        # with many vehicles a pass over all links per answer would cost more than the answers.
+        period = min(cfg.resend_after / 4.0, _CHECK_PERIOD)
+        next_check = 0.0
+        while running and not self.stop.is_set():
+            now = time.monotonic()
+            if now >= next_check:
+                self._lockstep_timeouts()
+                next_check = now + period
+            events = waiting.poll(self.poller, (next_check - now) * 1000.0, cfg.spin_wait)
             for fd, event in events:
                 link = self._readable_client(fd, event)
                 if link is None:
@@ -368,7 +348,7 @@ class _Server:
                     self._send(link, sim.sensor_frames())
                     if self._end_reached(sim):
                         link.done = True
-            self._lockstep_timeouts()
+                        running -= 1
 
     def _lockstep_timeouts(self) -> None:
         cfg = self.config
@@ -444,8 +424,6 @@ class _Server:
                 timeout = _POLL_CAP
             else:
                 timeout = min(_POLL_CAP, max(0.0, deadline - now))
-                if timeout > 0.0 and self._deferred and self._idle():
-                    timeout = 0.0
             for fd, event in poll(timeout * 1000.0):
                 link = self._readable_client(fd, event)
                 if link is not None:

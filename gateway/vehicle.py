@@ -26,12 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from quadcosim import hil
+from quadcosim.spool import RowSpool
 from quadcosim.vehicle import load_vehicle
 
 from .config import GatewayConfig, VehicleConfig
 from .disturbances import DisturbanceSchedule, WindModel
 from .plant import OUTPUT_NAMES, Plant
 from .sensors import SensorModel
+
 from .tlog import TlogWriter
 from .wire import FrameEncoder, single_actuator_frame
 
@@ -40,10 +42,9 @@ log = logging.getLogger(__name__)
 #: Columns of the plant telemetry CSV: time [s], every FMU output (SI), applied rotor commands [rad/s].
 TELEMETRY_COLUMNS = ("t",) + OUTPUT_NAMES + ("omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4")
 
-#: Telemetry rows held before they are formatted and written (formatting a float's shortest
-#: repr is the costly part; it is done when the loop is idle, see :meth:`VehicleSim.write_pending`).
+#: Telemetry rows held in memory before they go to the binary spool (the CSV text is written at
+#: close, see :mod:`quadcosim.spool`: formatting a float costs more than a plant step).
 TELEMETRY_BATCH = 512
-_N_OUT = len(OUTPUT_NAMES)
 
 
 def vehicle_parameters(name: str) -> dict[str, float]:
@@ -118,18 +119,8 @@ class VehicleSim:
             accept_sysid=vehicle.sysid, accept_msgids=(hil.MSG_HIL_ACTUATOR_CONTROLS, hil.MSG_HEARTBEAT)
         )
         self.tlog = TlogWriter(vehicle.tlog, config.epoch_usec) if vehicle.tlog else None
-        self._csv = None
-        if vehicle.telemetry:
-            path = Path(vehicle.telemetry)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._csv = open(path, "w", encoding="ascii", buffering=1 << 16)  # noqa: SIM115 (closed in close())
-            self._csv.write(",".join(TELEMETRY_COLUMNS) + "\n")
+        self._csv = RowSpool(vehicle.telemetry, TELEMETRY_COLUMNS, block_rows=TELEMETRY_BATCH) if vehicle.telemetry else None
         self._csv_every = vehicle.telemetry_every
-        # Rows wait here as doubles; "%r" formats each exactly as repr() (identical bytes).
-        self._rows = np.empty((TELEMETRY_BATCH, len(TELEMETRY_COLUMNS))) if self._csv is not None else None
-        self._rows_head = 0  # first row not yet written
-        self._rows_n = 0  # rows held
-        self._row_format = ",".join(["%r"] * len(TELEMETRY_COLUMNS)) + "\n"
 
         self.step_index = 0
         self.answered = False
@@ -306,41 +297,17 @@ class VehicleSim:
         self.answered = False
 
     def _write_row(self, t: float, command: list[float] | None = None) -> None:
-        """Hold the telemetry row of time ``t`` [s] (state before the step, ``command`` over it;
+        """Add the telemetry row of time ``t`` [s] (state before the step, ``command`` over it;
         default the command the next step applies)."""
-        n = self._rows_n
-        if n == TELEMETRY_BATCH:
-            self.write_pending()
-            n = 0
-        row = self._rows[n]
-        row[0] = t
-        row[1 : 1 + _N_OUT] = self.plant.outputs_view()
-        row[1 + _N_OUT :] = self.command if command is None else command
-        self._rows_n = n + 1
+        csv = self._csv
+        csv.add((t,))
+        csv.add_array(self.plant.outputs_view())
+        csv.add(self.command if command is None else command)
 
     @property
     def writes_telemetry(self) -> bool:
         """True when this vehicle writes a telemetry CSV."""
         return self._csv is not None
-
-    @property
-    def pending_rows(self) -> int:
-        """Telemetry rows held, not yet written."""
-        return self._rows_n - self._rows_head
-
-    def write_pending(self, max_rows: int | None = None) -> int:
-        """Format and write up to ``max_rows`` held telemetry rows (all when None); returns how many."""
-        head, n = self._rows_head, self._rows_n
-        end = n if max_rows is None else min(n, head + max_rows)
-        if end <= head:
-            return 0
-        values = self._rows[head:end].ravel().tolist()
-        self._csv.write((self._row_format * (end - head)) % tuple(values))
-        if end == n:
-            self._rows_head = self._rows_n = 0
-        else:
-            self._rows_head = end
-        return end - head
 
     # -- end -----------------------------------------------------------------------------------
 
@@ -364,7 +331,6 @@ class VehicleSim:
                 # No step follows the last row; it holds the last applied command, not an answer
                 # that may or may not have arrived before the end (which would make reruns differ).
                 self._write_row(self.t, self._last_applied)
-            self.write_pending()
             self._csv.close()
             self._csv = None
         if self.tlog is not None:

@@ -289,11 +289,18 @@ def merge_telemetry(plant_csv: str | Path, control_csv: str | Path | None, out_c
 
     Notes
     -----
-    One output row per plant row, in time order; rows are matched on integer microseconds of
+    A raw file whose writer was killed before it closed is first written from its spool
+    (:func:`quadcosim.spool.recover`). One output row per plant row, in time order; rows are matched on integer microseconds of
     ``t`` (see the module docstring). Plant rows without a control row get ``nan`` control cells;
     control rows without a plant row are dropped. Numbers are rewritten canonically
     (:func:`format_value`), so merging the same inputs twice gives byte-identical files.
     """
+    from quadcosim import spool
+
+    # a process killed mid-run leaves its rows in a binary spool, not yet in its CSV
+    for path in (plant_csv, control_csv):
+        if path is not None and spool.recover(path):
+            log.info("%s: written from the spool its writer left", path)
     p_header, p_rows, p_order, p_bad, p_dup = _read_table(Path(plant_csv))
     c_header: list[str] | None = None
     c_rows: dict[int, list[str]] = {}
