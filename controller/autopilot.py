@@ -37,7 +37,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from quadcosim import hil
-from quadcosim.geo import Home, geodetic_to_ned
+from quadcosim.geo import Home
 
 from .types import VehicleState
 
@@ -53,21 +53,26 @@ _ACTUATORS = hil.LAYOUTS[hil.MSG_HIL_ACTUATOR_CONTROLS]
 _TWELVE_ZEROS = (0.0,) * 12
 
 
+def state_values(payload: bytes, home: Home) -> tuple[float, ...]:
+    """``(t [s], x, y, z [m NED], vx, vy, vz [m/s], φ, θ, ψ [rad], p, q, r [rad/s])`` of a
+    (zero-padded) ``HIL_STATE_QUATERNION`` payload, as plain floats (``VehicleState.values``)."""
+    v = _STATE.unpack(payload)
+    lat, lon, alt = v[8] * 1e-7, v[9] * 1e-7, v[10] * 1e-3
+    # quadcosim.geo.geodetic_to_ned, expression for expression (same numbers)
+    rn, re = home.metres_per_rad
+    dlon = (lon - home.lon + 180.0) % 360.0 - 180.0
+    phi, theta, psi = hil.euler_of_quaternion(v[1], v[2], v[3], v[4])
+    return (v[0] * 1e-6, math.radians(lat - home.lat) * rn, math.radians(dlon) * re, home.alt - alt,
+            v[11] * 0.01, v[12] * 0.01, v[13] * 0.01, phi, theta, psi, v[5], v[6], v[7])  # fmt: skip
+
+
 def state_from_payload(payload: bytes, home: Home) -> VehicleState:
     """The :class:`VehicleState` of a (zero-padded) ``HIL_STATE_QUATERNION`` payload.
 
     The same values as ``hil.decode_hil_state_quaternion(payload, home).vehicle_state()``
     (tests check it), decoded in one pass because it runs every step for every vehicle.
     """
-    v = _STATE.unpack(payload)
-    x, y, z = geodetic_to_ned(v[8] * 1e-7, v[9] * 1e-7, v[10] * 1e-3, home)
-    return VehicleState(
-        v[0] * 1e-6,
-        np.array((x, y, z)),
-        np.array((v[11] * 0.01, v[12] * 0.01, v[13] * 0.01)),
-        np.array(hil.euler_of_quaternion(v[1], v[2], v[3], v[4])),
-        np.array((v[5], v[6], v[7])),
-    )
+    return VehicleState.from_values(state_values(payload, home))
 
 
 class LinkClosed(ConnectionError):
@@ -137,14 +142,15 @@ class HilClient:
         self.name = name or f"sysid {sysid}"
         self.sock: socket.socket | None = None
         self.encoder = hil.Encoder(self.sysid, hil.AUTOPILOT_COMPONENT_ID)
-        self.parser = hil.FrameParser(
-            accept_sysid=self.sysid,
-            accept_msgids=(hil.MSG_HIL_SENSOR, hil.MSG_HIL_STATE_QUATERNION, hil.MSG_HIL_GPS, hil.MSG_HEARTBEAT),
-        )
+        accept = (hil.MSG_HIL_SENSOR, hil.MSG_HIL_STATE_QUATERNION, hil.MSG_HIL_GPS, hil.MSG_HEARTBEAT)
+        self.parser = hil.FrameParser(accept_sysid=self.sysid, accept_msgids=accept)
+        self._fast = hil.fast_path(self.sysid, accept)
         self.closed = False
         #: time_usec of the latest complete frame set (-1: none yet)
         self.time_usec = -1
-        self.state: VehicleState | None = None
+        #: the latest state as :func:`state_values` floats (None: none yet)
+        self.values: tuple[float, ...] | None = None
+        self._state: VehicleState | None = None
         self._sensor_payload = b""
         self._state_payload = b""
         self._gps_payload = b""
@@ -240,18 +246,22 @@ class HilClient:
 
     def feed(self, data: bytes) -> bool:
         """Decode bytes from the gateway (no socket); True when a frame set became complete."""
+        frames = hil.whole_frames(data, self._fast) if not self.parser.buffered else None
+        if frames is None:
+            frames = [(f.msgid, f.payload) for f in self.parser.feed(data)]
+        else:
+            self.parser.counters.frames += len(frames)  # counted as the parser counts them
         got = False
-        for frame in self.parser.feed(data):
-            mid = frame.msgid
+        for mid, payload in frames:
             if mid == hil.MSG_HIL_SENSOR:
                 # only the stamp is needed every step; the rest is decoded on demand (.sensor)
-                self._sensor_payload = frame.payload
-                self._sensor_usec = _U64.unpack_from(frame.payload)[0]
+                self._sensor_payload = payload
+                self._sensor_usec = _U64.unpack_from(payload)[0]
             elif mid == hil.MSG_HIL_STATE_QUATERNION:
-                self._state_payload = frame.payload
-                self._state_usec = _U64.unpack_from(frame.payload)[0]
+                self._state_payload = payload
+                self._state_usec = _U64.unpack_from(payload)[0]
             elif mid == hil.MSG_HIL_GPS:
-                self._gps_payload = frame.payload
+                self._gps_payload = payload
                 continue
             else:
                 continue
@@ -268,10 +278,18 @@ class HilClient:
                     got = True
                 elif t_us > self.time_usec:
                     self.time_usec = t_us
-                    self.state = state_from_payload(self._state_payload, self.home)
+                    self.values = state_values(self._state_payload, self.home)
+                    self._state = None
                     self.counters["frame_sets"] += 1
                     got = True
         return got
+
+    @property
+    def state(self) -> VehicleState | None:
+        """The latest ground-truth state (from ``HIL_STATE_QUATERNION``), None before the first."""
+        if self._state is None and self.values is not None:
+            self._state = VehicleState.from_values(self.values)
+        return self._state
 
     @property
     def sample(self) -> hil.StateSample | None:

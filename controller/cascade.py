@@ -8,7 +8,7 @@ n·dt and its thrust and attitude reference are held in between.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,7 +111,7 @@ class Cascade:
         ValueError
             If the state or reference is not finite (names the field) or dt is not > 0.
         """
-        u1, u2, u3, u4 = self._controls(state, ref, dt)
+        u1, u2, u3, u4 = self._controls(self._floats_of(state), self._ref_floats_of(ref), dt)
         out = mix(u1, u2, u3, u4, self.params)
         if self._feeds_omega_r:
             w = out.omega
@@ -137,7 +137,13 @@ class Cascade:
         ValueError
             As :meth:`step`.
         """
-        u1, u2, u3, u4 = self._controls(state, ref, dt)
+        return self.step_floats(self._floats_of(state), self._ref_floats_of(ref), dt)
+
+    def step_floats(self, s: Sequence[float], ref: Sequence[float], dt: float) -> tuple[float, ...]:
+        """:meth:`step_values` of the state and the reference given as plain floats: the 13 of
+        ``VehicleState.values()`` (t [s], position [m], velocity [m/s] NED, φ, θ, ψ [rad],
+        p, q, r [rad/s]) and the 11 of ``PositionReference.values()``."""
+        u1, u2, u3, u4 = self._controls(s, ref, dt)
         if not math.isfinite(u2 + u3 + u4):
             mix(u1, u2, u3, u4, self.params)  # raises, naming the control
         w1, w2, w3, w4, *_clips = mix_plus_values(u1, u2, u3, u4, self.params)
@@ -146,22 +152,31 @@ class Cascade:
         held = self._held
         return held[1], held[2], held[3], u1, u2, u3, u4, w1, w2, w3, w4  # type: ignore[index]
 
-    def _controls(self, state: VehicleState, ref: PositionReference, dt: float) -> tuple[float, float, float, float]:
-        """Outer loop (or its hold) and inner loop: (U1, U2, U3 [N], U4 [N·m])."""
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be a finite time step > 0 [s], got {dt!r}")
+    @staticmethod
+    def _floats_of(state: VehicleState) -> tuple[float, ...]:
         try:
-            x, y, z = state.position.tolist()
-            vx, vy, vz = state.velocity.tolist()
-            phi, theta, psi = state.euler.tolist()
-            p, q, r = state.rates.tolist()
-            finite = math.isfinite(x + y + z + vx + vy + vz + phi + theta + psi + p + q + r + state.t)
+            return state.values()
         except (TypeError, AttributeError, ValueError):
             raise ValueError(shape_problem(state=state)) from None
-        if not finite:
-            state.check_finite()
+
+    @staticmethod
+    def _ref_floats_of(ref: PositionReference) -> tuple[float, ...] | PositionReference:
+        """The reference's floats; a malformed one is passed on whole, for the outer loop's own
+        checks to name what is wrong."""
+        try:
+            return ref.values()
+        except (TypeError, AttributeError, ValueError):
+            return ref
+
+    def _controls(self, s: Sequence[float], ref, dt: float) -> tuple[float, float, float, float]:
+        """Outer loop (or its hold) and inner loop on the state's 13 floats: (U1, U2, U3 [N], U4 [N·m])."""
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a finite time step > 0 [s], got {dt!r}")
+        t, x, y, z, vx, vy, vz, phi, theta, psi, p, q, r = s
+        if not math.isfinite(x + y + z + vx + vy + vz + phi + theta + psi + p + q + r + t):
+            VehicleState.from_values(s).check_finite()
         if self._count % self.outer_divisor == 0 or self._held is None:
-            self._outer(state, ref, x, y, z, vx, vy, vz, phi, theta, dt * self.outer_divisor)
+            self._outer(s, ref, x, y, z, vx, vy, vz, phi, theta, dt * self.outer_divisor)
         self._count += 1
         u1, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d = self._held  # type: ignore[misc]
         law = self._inner_law
@@ -171,20 +186,17 @@ class Cascade:
         att_ref = self._att_ref
         if att_ref is None:
             att_ref = self._att_ref = AttitudeReference(np.array((phi_d, theta_d, psi_d)), np.array((dphi_d, dtheta_d, dpsi_d)))
-        u2, u3, u4 = self.attitude(state, att_ref, dt)
+        u2, u3, u4 = self.attitude(VehicleState.from_values(s), att_ref, dt)
         return u1, float(u2), float(u3), float(u4)
 
-    def _outer(self, state, ref, x, y, z, vx, vy, vz, phi, theta, dt) -> None:
-        """Run the outer loop on the state's floats and hold its output (with the loop's checks)."""
+    def _outer(self, s, ref, x, y, z, vx, vy, vz, phi, theta, dt) -> None:
+        """Run the outer loop on the state's floats ``s`` and hold its output (with the loop's checks)."""
         pos = self.position
-        try:
-            xd, yd, zd = ref.position.tolist()
-            vxd, vyd, vzd = ref.velocity.tolist()
-            axd, ayd, azd = ref.acceleration.tolist()
-            psi_d, dpsi_d = float(ref.yaw), float(ref.yaw_rate)
+        if isinstance(ref, PositionReference):
+            ref_ok = False  # malformed (see _ref_floats_of)
+        else:
+            xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psi_d, dpsi_d = ref
             ref_ok = math.isfinite(xd + yd + zd + vxd + vyd + vzd + axd + ayd + azd + psi_d + dpsi_d)
-        except (ValueError, TypeError, AttributeError):
-            ref_ok = False
         if ref_ok and self._outer_law is not None and math.isfinite(dt) and dt > 0.0:
             u1, phi_d, theta_d = self._outer_law(
                 x, y, z, vx, vy, vz, phi, theta, xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psi_d, dt
@@ -193,7 +205,9 @@ class Cascade:
             self._att_ref = None
             return
         # the checked path (it names what is wrong), or an outer loop of another kind
-        u1, att = pos(state, ref, dt)
+        if not isinstance(ref, PositionReference):
+            ref = PositionReference.from_values(ref)
+        u1, att = pos(VehicleState.from_values(s), ref, dt)
         self._held = (float(u1), *att.euler.tolist(), *att.euler_rates.tolist())
         self._att_ref = att
 

@@ -105,6 +105,11 @@ class _ActiveBypass:
     next_check: float = -math.inf
 
 
+def _floats3(v) -> list[float]:
+    """Three coordinates as plain floats (arrays and float lists both occur in the references)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
+
 class TeamPlanner:
     """Team-level references for a :class:`quadcosim.scenario.Scenario`.
 
@@ -166,6 +171,8 @@ class TeamPlanner:
         self._rejoining = False
         self._last_leader: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._leader_blend: Blend | None = None  # from a commanded leader's last point onto its path
+        self._memo: dict = {}
+        self._memo_key: tuple = (None, None, None, None)
 
         z_form = -self.form.altitude
         self._z_start = [float(v.position[2]) for v in self.team]
@@ -193,24 +200,52 @@ class TeamPlanner:
     # ---- reference functions ------------------------------------------------------------
 
     def _leader_fn(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        memo = self._leader_memo()
+        hit = memo.get(t)
+        if hit is not None:
+            return hit
         if self._cmd is not None:
             # commanded: the state of this step, extrapolated at constant velocity for the
             # look-ahead of blends (the pilot's future is unknown)
             p, v, a = self._cmd
             dt = t - self._cmd_t
-            if abs(dt) < 1e-12:
-                return p, v, a
-            return p + v * dt, v, ZERO3
-        if self._leader_blend is not None:
-            return self._leader_blend(t)
-        s = self.path(t)
-        return s.position, s.velocity, s.acceleration
+            out = (p, v, a) if abs(dt) < 1e-12 else (p + v * dt, v, ZERO3)
+        elif self._leader_blend is not None:
+            out = self._leader_blend(t)
+        else:
+            s = self.path(t)
+            out = (s.position, s.velocity, s.acceleration)
+        if len(memo) > 8:
+            memo.clear()
+        memo[t] = out
+        return out
 
     def _leader_xyz(self, t: float) -> list[float]:
         """The leader's reference position at t as floats (the numbers of ``_leader_fn(t)[0]``)."""
-        if self._cmd is None and self._leader_blend is None:
-            return self.path(t).position.tolist()
-        return self._leader_fn(t)[0].tolist()
+        memo = self._leader_memo()
+        key = (t, "xyz")
+        hit = memo.get(key)
+        if hit is None:
+            if self._cmd is None and self._leader_blend is None and t not in memo:
+                hit = self.path(t).position.tolist()
+            else:
+                hit = self._leader_fn(t)[0].tolist()
+            memo[key] = hit
+        return list(hit)
+
+    def _leader_memo(self) -> dict:
+        """The leader's reference by time, kept while what defines it stays the same object.
+
+        Every follower's slot and blend asks for the leader's reference, some at three times
+        per step, and the leader's own reference is asked again: evaluating it once per time
+        is the same numbers at a fraction of the cost. The memo holds only the returned
+        values, which nobody modifies in place.
+        """
+        key = self._memo_key
+        if key[0] is not self.path or key[1] is not self._cmd or key[2] is not self._leader_blend or key[3] != self._cmd_t:
+            self._memo_key = (self.path, self._cmd, self._leader_blend, self._cmd_t)
+            self._memo.clear()
+        return self._memo
 
     def _path_fn(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.path(t)
@@ -671,31 +706,13 @@ class TeamPlanner:
 
     # ---- the step -------------------------------------------------------------------------------
 
-    def update(
+    def _references(
         self,
         t: float,
-        team_states: Sequence[VehicleState],
-        obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None = None,
-    ) -> list[PositionReference]:
-        """References for every team vehicle at time t.
-
-        Parameters
-        ----------
-        t : float
-            Simulation time [s]; calls must not go back in time.
-        team_states : sequence of VehicleState (or None where none has arrived yet)
-            One per team vehicle, in scenario order. Only the leader's position is used: it
-            drives the detection of stationary obstacles (its reference stands in while it is
-            missing or not finite).
-        obstacle_tracks : mapping name -> (t_report [s], position NED (3,) [m]), optional
-            The latest decoded position report of each moving obstacle (e.g. from its
-            GLOBAL_POSITION_INT). A report older than or equal to the last one seen is ignored.
-
-        Returns
-        -------
-        list of PositionReference
-            In scenario order; yaw is each vehicle's start yaw.
-        """
+        team_states: Sequence[VehicleState | None],
+        obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None,
+    ) -> list[list]:
+        """One step of the planner: every vehicle's (p, v, a) at time t (see :meth:`update`)."""
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t!r}")
         if len(team_states) != len(self.team):
@@ -725,10 +742,51 @@ class TeamPlanner:
             self._climb(t, refs)
             self._evasion(t, dt, refs)
             self._last_leader = (refs[self.leader][0], refs[self.leader][1], refs[self.leader][2])
+        return refs
+
+    def update(
+        self,
+        t: float,
+        team_states: Sequence[VehicleState | None],
+        obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None = None,
+    ) -> list[PositionReference]:
+        """References for every team vehicle at time t.
+
+        Parameters
+        ----------
+        t : float
+            Simulation time [s]; calls must not go back in time.
+        team_states : sequence of VehicleState (or None where none has arrived yet)
+            One per team vehicle, in scenario order. Only the leader's position is used: it
+            drives the detection of stationary obstacles (its reference stands in while it is
+            missing or not finite).
+        obstacle_tracks : mapping name -> (t_report [s], position NED (3,) [m]), optional
+            The latest decoded position report of each moving obstacle (e.g. from its
+            GLOBAL_POSITION_INT). A report older than or equal to the last one seen is ignored.
+
+        Returns
+        -------
+        list of PositionReference
+            In scenario order; yaw is each vehicle's start yaw.
+        """
         # one fresh array for all: every reference owns its rows, nothing aliases planner state
-        rows = np.array(refs, dtype=float)
+        rows = np.array(self._references(t, team_states, obstacle_tracks), dtype=float)
         yaw = self._yaw
         return [PositionReference(row[0], row[1], row[2], yaw[i], 0.0) for i, row in enumerate(rows)]
+
+    def update_values(
+        self,
+        t: float,
+        team_states: Sequence[VehicleState | None],
+        obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None = None,
+    ) -> list[tuple[float, ...]]:
+        """:meth:`update` as plain floats, for the team's hot path: per vehicle the 11 floats
+        of ``PositionReference.values()`` (the same numbers)."""
+        yaw = self._yaw
+        out = []
+        for i, (p, v, a) in enumerate(self._references(t, team_states, obstacle_tracks)):
+            out.append((*_floats3(p), *_floats3(v), *_floats3(a), float(yaw[i]), 0.0))
+        return out
 
     def _sensed_leader(self, t: float, state: VehicleState | None) -> Sequence[float]:
         """The leader's position NED [m]: its state, or its reference when the state is missing or bad."""

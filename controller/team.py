@@ -66,7 +66,7 @@ from .cascade import Cascade, CascadeOutput
 from .params import NominalParams
 from .position import PositionController
 from .telemetry_log import ControlLog
-from .types import VehicleState
+from .types import PositionReference, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -178,8 +178,8 @@ class FleetLink:
     frame_timeout : float
         Wall seconds to wait for a frame set before :meth:`gather` raises.
     end_grace_usec : int, optional
-        Real time only: links closed after this simulation time [µs] mark the end of the run
-        (:class:`RunEnded`), not a failure.
+        Links closed after this simulation time [µs] mark the end of the run (real time:
+        :class:`RunEnded`), not a failure.
     """
 
     def __init__(self, clients: Sequence[HilClient], frame_timeout: float = 30.0, end_grace_usec: int | None = None,
@@ -196,7 +196,7 @@ class FleetLink:
             self.poller.register(c.fileno(), select.POLLIN)
             self.by_fd[c.fileno()] = c
             self.index[c.fileno()] = i
-        #: wall time [s] in gather, and the part of it spent reading and decoding frames
+        #: wall time [s] waiting for frames, and the part of it spent reading and decoding them
         self.wait_time = 0.0
         self.receive_time = 0.0
 
@@ -215,15 +215,41 @@ class FleetLink:
         t0 = time.monotonic()
         limit = self.frame_timeout if timeout is None else timeout
         clients = self.clients
-        index = self.index
         # counted as they come (one pass per gather, not one per poll: teams may be large)
         is_fresh = [c.fresh for c in clients]
         count = sum(is_fresh)
         want = len(clients) if need_all else 1
+        while count < want:
+            for i in self.arrivals(max(0.0, limit - (time.monotonic() - t0)), _started=t0):
+                if not is_fresh[i]:
+                    is_fresh[i] = True
+                    count += 1
+        return [i for i, f in enumerate(is_fresh) if f]
+
+    def arrivals(self, timeout: float | None = None, _started: float | None = None) -> list[int]:
+        """Wait until at least one client completes a new frame set; return the indices of those
+        that did (in the order their links were read). Re-sent sets are answered on the way.
+
+        Raises
+        ------
+        LinkClosed
+            A gateway closed its link before its frame set came (at its end time the last set
+            still arrives first: it is returned, the close is not an error).
+        TimeoutError
+            Nothing within ``timeout`` [s wall] (default ``frame_timeout``); names the vehicles
+            whose frames are not in.
+        """
+        entered = time.monotonic()
+        try:
+            return self._arrivals(entered if _started is None else _started, self.frame_timeout if timeout is None else timeout)
+        finally:
+            self.wait_time += time.monotonic() - entered
+
+    def _arrivals(self, t0: float, limit: float) -> list[int]:
+        clients = self.clients
+        index = self.index
+        new: list[int] = []
         while True:
-            if count >= want:
-                self.wait_time += time.monotonic() - t0
-                return [i for i, f in enumerate(is_fresh) if f]
             if not self.by_fd and all(c.closed and not c.fresh for c in clients):
                 if self.end_grace_usec is not None and all(c.time_usec >= self.end_grace_usec for c in clients):
                     raise RunEnded("every gateway ended its run")
@@ -234,32 +260,26 @@ class FleetLink:
                 raise TimeoutError(f"no sensor frames from {missing} for {limit:g} s (t = {clients[0].t:.3f} s)")
             for fd, _ev in waiting.poll(self.poller, min(100.0, (limit - waited) * 1000.0 + 1.0), self.spin_wait):
                 c = self.by_fd[fd]
+                was_fresh = c.fresh
+                r0 = time.perf_counter()
                 try:
-                    r0 = time.perf_counter()
                     got = c.receive()
                     self.receive_time += time.perf_counter() - r0
                     if got:
                         c.answer_repeat()
-                        i = index[fd]
-                        if not is_fresh[i] and c.fresh:
-                            is_fresh[i] = True
-                            count += 1
                 except LinkClosed:
                     # A gateway at its end time closes the link right after its last frame
                     # set; that set is still to be answered, the others still to be gathered.
                     self.poller.unregister(fd)
                     del self.by_fd[fd]
-                    i = index[fd]
-                    if not is_fresh[i] and c.fresh:
-                        is_fresh[i] = True
-                        count += 1
-                    if c.fresh:
-                        continue
-                    if self.end_grace_usec is not None and c.time_usec >= self.end_grace_usec:
-                        # real time: the gateway's last frames may come while older ones are
-                        # still being answered; its close at the end is not a failure
-                        continue
-                    raise
+                    if not c.fresh and (self.end_grace_usec is None or c.time_usec < self.end_grace_usec):
+                        raise
+                    # (real time: the gateway's last frames may come while older ones are still
+                    # being answered; its close at the end is not a failure)
+                if not was_fresh and c.fresh:
+                    new.append(index[fd])
+            if new:
+                return new
 
     def close(self) -> None:
         for c in self.clients:
@@ -441,6 +461,78 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
     return hook, links
 
 
+def _fly_lockstep(fleet: FleetLink, leader: int, dt_usec: int, end_usec: int, plan: Callable[[int], None],
+                  answer: Callable[[int], None], stop: Callable[[], bool] | None) -> None:  # fmt: skip
+    """Lockstep for the team, pipelined: each step's planner runs as soon as the leader's frame
+    set of that time is in (it needs the leader's state and the time only), and then each
+    vehicle is answered as soon as its own frame set is in, while the gateway is still stepping
+    the others. A vehicle's answer depends only on its own state and the step's references, so
+    the order in which frames arrive changes nothing in the results. A step begins only when
+    every vehicle has been answered for the one before.
+
+    Raises
+    ------
+    RuntimeError
+        A frame set is not of the step being answered (names the vehicle and both times).
+    """
+    clients = fleet.clients
+    n = len(clients)
+    early: list[int] = []  # fresh for the next step while the current one was still answered
+    t_us = None
+    while True:
+        if stop is not None and stop():
+            return
+        lead = clients[leader]
+        while not lead.fresh:
+            early.extend(fleet.arrivals())
+        t_us = lead.time_usec if t_us is None else t_us + dt_usec
+        if lead.time_usec != t_us:
+            raise RuntimeError(f"lockstep broken: {lead.name} is at t = {lead.t:.6f} s, the team at {t_us / 1e6:.6f} s")
+        plan(t_us)
+        answer(leader)
+        answered = 1
+        queue, early = early, []
+        while True:
+            for i in queue:
+                c = clients[i]
+                if i == leader or not c.fresh:
+                    if c.fresh and c.time_usec > t_us:
+                        early.append(i)  # the leader's next set, already back
+                    continue
+                if c.time_usec != t_us:
+                    if c.time_usec == t_us + dt_usec:
+                        early.append(i)  # answered already: the gateway sent its next set
+                        continue
+                    raise RuntimeError(f"lockstep broken: {c.name} is at t = {c.t:.6f} s, the team at {t_us / 1e6:.6f} s")
+                answer(i)
+                answered += 1
+            if answered == n:
+                break
+            queue = fleet.arrivals()
+        if t_us >= end_usec:
+            return
+
+
+def _fly_realtime(fleet: FleetLink, leader: int, end_usec: int, plan: Callable[[int], None],
+                  answer: Callable[[int], None], stop: Callable[[], bool] | None) -> None:  # fmt: skip
+    """Real time: every frame set is answered as soon as it arrives, the planner run for the
+    latest time among them with the latest state of the others (once every vehicle has sent one)."""
+    clients = fleet.clients
+    while True:
+        if stop is not None and stop():
+            return
+        try:
+            fresh = fleet.gather(need_all=any(c.values is None for c in clients))
+        except RunEnded:
+            return
+        t_us = max(clients[i].time_usec for i in fresh)
+        plan(t_us)
+        for i in fresh:
+            answer(i)
+        if t_us >= end_usec:
+            return
+
+
 def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Callable[[], bool] | None = None) -> TeamTiming:
     """Fly the scenario's team until its duration; return where the wall time went.
 
@@ -491,73 +583,70 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
-        grace = None if lockstep else max(0, end_usec - int(0.5e6))
+        # a link the gateway closes once its vehicle has reached the end is the end, not a failure:
+        # in lockstep the leader, answered first, may see its link close while the others'
+        # last frame sets are still read; in real time frames of the last 0.5 s may be in flight
+        grace = end_usec if lockstep else max(0, end_usec - int(0.5e6))
         fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait)
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
         ground = scenario.start == "ground"
         climb = planner.climb_time if ground else 0.0
+        # the hot path carries each state as its 13 floats; VehicleState objects are built only
+        # where they are used: the leader's for the planner, every one for the hooks
         states: list[VehicleState | None] = [None] * len(team)
-        t_wall0 = time.monotonic()
-        cpu0 = time.process_time()
-        while True:
-            if stop is not None and stop():
-                break
-            try:
-                fresh = fleet.gather(need_all=lockstep or any(s is None for s in states))
-            except RunEnded:
-                break
-            for i in fresh:
-                states[i] = clients[i].state
-            if lockstep:
-                t_us = clients[0].time_usec
-                for c in clients:
-                    if c.time_usec != t_us:
-                        raise RuntimeError(
-                            f"lockstep broken: {c.name} is at t = {c.t:.6f} s, {clients[0].name} at {t_us / 1e6:.6f} s"
-                        )
-            else:
-                t_us = max(clients[i].time_usec for i in fresh)
+        leader = planner.leader
+        step: dict = {}  # the planner's output for the step being answered: t, refs, mode, armed
+
+        def plan(t_us: int) -> None:
+            """Run the planner for time t_us [µs] (the leader's state of that time is in)."""
             t = t_us / 1e6
             a = time.perf_counter()
             # lockstep waits for the broadcast of this very time (determinism); real time takes the latest
             tracks = traffic.tracks_at(t_us, cfg.broadcast_wait if lockstep else 0.0) if traffic is not None else None
             b = time.perf_counter()
-            refs = planner.update(t, states, tracks)
-            c_ = time.perf_counter()
-            mode = "takeoff" if t < climb else planner.mode
-            armed = planner.armed
-            io = 0.0
-            for i in fresh:
-                client = clients[i]
-                if hooks:
-                    # the hooks take the full output objects (the same numbers as step_values)
-                    out = cascades[i].step(states[i], refs[i], dt)
-                    v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
-                else:
-                    v = cascades[i].step_values(states[i], refs[i], dt)
-                e = time.perf_counter()
-                try:
-                    # answer first: the gateway steps this vehicle while the next one is computed
-                    client.send_rotor_speeds(v[7], v[8], v[9], v[10], omega_max[i], armed=armed[i], lockstep=lockstep)
-                except LinkClosed:
-                    if grace is None or client.time_usec < grace:
-                        raise
-                    # real time: the gateway ended while older frames were being answered
-                x_ref, y_ref, z_ref = refs[i].position.tolist()
-                logs[i].write_values(client.time_usec, x_ref, y_ref, z_ref, v, mode)
-                io += time.perf_counter() - e
-                if hooks:
-                    for hook in hooks:
-                        hook(i, states[i], out, armed[i], mode)
-            d = time.perf_counter()
+            states[leader] = clients[leader].state
+            step["refs"] = planner.update_values(t, states, tracks)
+            step["mode"] = "takeoff" if t < climb else planner.mode
+            step["armed"] = planner.armed
             timing.traffic += b - a
-            timing.planner += c_ - b
-            timing.cascades += d - c_ - io
-            timing.io += io
+            timing.planner += time.perf_counter() - b
             timing.steps += 1
             status.write(phase="flying", t=t, steps=timing.steps, duration=scenario.duration)
-            if t_us >= end_usec:
-                break
+
+        def answer(i: int) -> None:
+            """Vehicle i's cascade on its fresh state and the step's reference; send, log, hooks."""
+            c0 = time.perf_counter()
+            client = clients[i]
+            ref = step["refs"][i]
+            mode, armed = step["mode"], step["armed"][i]
+            if hooks:
+                # the hooks take the full output objects (the same numbers as step_floats)
+                states[i] = client.state
+                out = cascades[i].step(states[i], PositionReference.from_values(ref), dt)
+                v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
+            else:
+                v = cascades[i].step_floats(client.values, ref, dt)
+            e = time.perf_counter()
+            try:
+                client.send_rotor_speeds(v[7], v[8], v[9], v[10], omega_max[i], armed=armed, lockstep=lockstep)
+            except LinkClosed:
+                if grace is None or client.time_usec < grace:
+                    raise
+                # real time: the gateway ended while older frames were being answered
+            logs[i].write_values(client.time_usec, ref[0], ref[1], ref[2], v, mode)
+            f = time.perf_counter()
+            if hooks:
+                for hook in hooks:
+                    hook(i, states[i], out, armed, mode)
+            timing.cascades += e - c0 + time.perf_counter() - f
+            timing.io += f - e
+
+        t_wall0 = time.monotonic()
+        cpu0 = time.process_time()
+        if lockstep:
+            _fly_lockstep(fleet, leader, dt_usec, end_usec, plan, answer, stop)
+        else:
+            _fly_realtime(fleet, leader, end_usec, plan, answer, stop)
     finally:
         timing.wall = time.monotonic() - t_wall0
         timing.cpu = time.process_time() - cpu0

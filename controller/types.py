@@ -52,6 +52,22 @@ class VehicleState:
     euler: np.ndarray
     rates: np.ndarray
 
+    @classmethod
+    def from_values(cls, s: tuple[float, ...] | list[float]) -> VehicleState:
+        """The state of 13 floats ``(t, x, y, z, vx, vy, vz, φ, θ, ψ, p, q, r)`` (see :meth:`values`)."""
+        return cls(s[0], np.array(s[1:4]), np.array(s[4:7]), np.array(s[7:10]), np.array(s[10:13]))
+
+    def values(self) -> tuple[float, ...]:
+        """The state as 13 plain floats ``(t [s], x, y, z [m], vx, vy, vz [m/s], φ, θ, ψ [rad],
+        p, q, r [rad/s])``, the form the team's hot path carries. A field that is not an array
+        of three numbers raises TypeError, AttributeError or ValueError.
+        """
+        x, y, z = self.position.tolist()
+        vx, vy, vz = self.velocity.tolist()
+        phi, theta, psi = self.euler.tolist()
+        p, q, r = self.rates.tolist()
+        return (float(self.t), x, y, z, vx, vy, vz, phi, theta, psi, p, q, r)
+
     def euler_rates(self) -> np.ndarray:
         """(φ̇, θ̇, ψ̇) [rad/s] from the body rates (ZYX kinematics; singular only at θ = ±90°)."""
         phi, theta, _ = self.euler.tolist()
@@ -86,6 +102,20 @@ class PositionReference:
     acceleration: np.ndarray = field(default_factory=_vec3)
     yaw: float = 0.0
     yaw_rate: float = 0.0
+
+    @classmethod
+    def from_values(cls, r: tuple[float, ...] | list[float]) -> PositionReference:
+        """The reference of 11 floats (see :meth:`values`)."""
+        return cls(np.array(r[0:3]), np.array(r[3:6]), np.array(r[6:9]), r[9], r[10])
+
+    def values(self) -> tuple[float, ...]:
+        """The reference as 11 plain floats ``(x, y, z [m], vx, vy, vz [m/s], ax, ay, az [m/s²],
+        ψ_d [rad], ψ̇_d [rad/s])``, the form the team's hot path carries. A vector that is not
+        three numbers raises TypeError, AttributeError or ValueError."""
+        x, y, z = self.position.tolist()
+        vx, vy, vz = self.velocity.tolist()
+        ax, ay, az = self.acceleration.tolist()
+        return (x, y, z, vx, vy, vz, ax, ay, az, float(self.yaw), float(self.yaw_rate))
 
 
 @dataclass(frozen=True, slots=True)

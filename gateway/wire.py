@@ -19,6 +19,7 @@ against :mod:`quadcosim.hil` (which is checked against pymavlink) over random an
 from __future__ import annotations
 
 import binascii
+import functools
 import math
 import struct
 from collections.abc import Sequence
@@ -39,9 +40,6 @@ _REVERSE = hil.BIT_REVERSE
 _HEADER = struct.Struct("<BBBBBBHB")  # header after the start byte: len, incompat, compat, seq, sys, comp, msgid
 _SENSOR = hil.LAYOUTS[hil.MSG_HIL_SENSOR]
 _STATE = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION]
-_ACTUATOR = hil.LAYOUTS[hil.MSG_HIL_ACTUATOR_CONTROLS]
-_ACTUATOR_LEN = _ACTUATOR.size
-_ACTUATOR_ID_BYTES = bytes((hil.MSG_HIL_ACTUATOR_CONTROLS & 0xFF, (hil.MSG_HIL_ACTUATOR_CONTROLS >> 8) & 0xFF, hil.MSG_HIL_ACTUATOR_CONTROLS >> 16))
 
 
 def _crc_extra_byte(msgid: int) -> bytes:
@@ -52,21 +50,9 @@ def _crc_extra_byte(msgid: int) -> bytes:
     return _REVERSE[extra : extra + 1]
 
 
-def _crc_table() -> bytes:
-    """Little-endian wire bytes of the bit-reversal of every 16-bit value (2 bytes per entry)."""
-    rev = _REVERSE
-    out = bytearray(2 * 65536)
-    for c in range(65536):
-        r = (rev[c & 0xFF] << 8) | rev[c >> 8]
-        out[2 * c] = r & 0xFF
-        out[2 * c + 1] = r >> 8
-    return bytes(out)
-
-
-_CRC_BYTES = _crc_table()
+_CRC_BYTES = hil.CRC_WIRE
 _EXTRA_SENSOR = _crc_extra_byte(hil.MSG_HIL_SENSOR)
 _EXTRA_STATE = _crc_extra_byte(hil.MSG_HIL_STATE_QUATERNION)
-_EXTRA_ACTUATOR = _crc_extra_byte(hil.MSG_HIL_ACTUATOR_CONTROLS)
 
 
 _clamp_int = hil.clamp_int
@@ -137,19 +123,13 @@ class FrameEncoder:
         return self._frame(hil.MSG_HIL_STATE_QUATERNION, _EXTRA_STATE, payload)
 
 
+@functools.lru_cache(maxsize=None)
+def _actuator_path(sysid: int) -> hil.FastPath:
+    return hil.fast_path(sysid, (hil.MSG_HIL_ACTUATOR_CONTROLS,))
+
+
 def single_actuator_frame(data: bytes, sysid: int) -> bytes | None:
     """The zero-padded payload if ``data`` is exactly one valid, unsigned MAVLink 2
     ``HIL_ACTUATOR_CONTROLS`` frame from system ``sysid``; otherwise None (use the parser)."""
-    n = len(data)
-    if n < 13 or data[0] != 0xFD or data[2] != 0 or data[5] != sysid or data[7:10] != _ACTUATOR_ID_BYTES:
-        return None
-    plen = data[1]
-    if plen > _ACTUATOR_LEN or n != 12 + plen:
-        return None
-    crc = binascii.crc_hqx(data[1 : 10 + plen].translate(_REVERSE) + _EXTRA_ACTUATOR, 0xFFFF)
-    if _CRC_BYTES[2 * crc : 2 * crc + 2] != data[10 + plen :]:
-        return None
-    payload = data[10 : 10 + plen]
-    if plen < _ACTUATOR_LEN:
-        payload += bytes(_ACTUATOR_LEN - plen)
-    return payload
+    frames = hil.whole_frames(data, _actuator_path(sysid))
+    return frames[0][1] if frames is not None and len(frames) == 1 else None

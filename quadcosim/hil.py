@@ -94,6 +94,22 @@ def x25_crc(data: bytes | bytearray | memoryview, extra: int | None = None) -> i
     return (BIT_REVERSE[crc & 0xFF] << 8) | BIT_REVERSE[crc >> 8]
 
 
+def _crc_wire_table() -> bytes:
+    """Wire bytes (little-endian) of the MAVLink CRC for every value of the plain CCITT CRC of
+    the bit-reversed bytes: ``CRC_WIRE[2c : 2c + 2]`` is what follows a frame whose
+    ``crc_hqx`` is ``c`` (2 bytes per entry, 128 KiB)."""
+    rev = BIT_REVERSE
+    out = bytearray(2 * 65536)
+    for c in range(65536):
+        r = (rev[c & 0xFF] << 8) | rev[c >> 8]
+        out[2 * c] = r & 0xFF
+        out[2 * c + 1] = r >> 8
+    return bytes(out)
+
+
+CRC_WIRE = _crc_wire_table()
+
+
 # -- the dialect table ------------------------------------------------------------------------
 
 
@@ -666,6 +682,56 @@ class ParserCounters:
 
 
 _OK, _NEED_MORE, _BAD_CRC, _BAD_ID, _BAD_HEADER = range(5)
+
+
+class FastPath(NamedTuple):
+    """What :func:`whole_frames` accepts: one system's frames of a few message ids."""
+
+    sysid: int
+    #: msgid -> (bit-reversed CRC-extra byte, full payload length)
+    messages: dict[int, tuple[bytes, int]]
+
+
+def fast_path(sysid: int, msgids: Sequence[int]) -> FastPath:
+    """The :class:`FastPath` of system ``sysid`` and message ids ``msgids`` (common dialect)."""
+    return FastPath(sysid, {m: (BIT_REVERSE[_DIALECT[m].crc_extra : _DIALECT[m].crc_extra + 1], _DIALECT[m].length) for m in msgids})
+
+
+def whole_frames(data: bytes, fast: FastPath) -> list[tuple[int, bytes]] | None:
+    """``(msgid, zero-padded payload)`` of every frame in ``data`` if it is exactly a run of
+    valid, unsigned MAVLink 2 frames of ``fast``'s system and messages; otherwise None.
+
+    The lockstep links carry just that (a chunk per step), so this skips the resynchronising
+    :class:`FrameParser`; anything else (garbage, a split frame, another system or message, a
+    signed frame) returns None and the caller feeds the parser, which counts and drops it.
+    """
+    n = len(data)
+    i = 0
+    out = []
+    messages = fast.messages
+    sysid = fast.sysid
+    rev = BIT_REVERSE
+    crc_hqx = binascii.crc_hqx
+    while i < n:
+        if n - i < 12 or data[i] != 0xFD or data[i + 2] != 0 or data[i + 5] != sysid:
+            return None
+        msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+        info = messages.get(msgid)
+        if info is None:
+            return None
+        plen = data[i + 1]
+        end = i + 10 + plen
+        if plen > info[1] or end + 2 > n:
+            return None
+        c = crc_hqx(data[i + 1 : end].translate(rev) + info[0], 0xFFFF)
+        if CRC_WIRE[2 * c : 2 * c + 2] != data[end : end + 2]:
+            return None
+        payload = data[i + 10 : end]
+        if plen < info[1]:
+            payload += bytes(info[1] - plen)
+        out.append((msgid, payload))
+        i = end + 2
+    return out
 
 
 class FrameParser:

@@ -598,6 +598,9 @@ VehicleSource = tuple[int, str] | tuple[int, str, "str | Path", "str | Path | No
 def merge_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = None) -> dict[str, MergeStats]:
     """Merge every vehicle's raw plant/control CSVs of a run folder and write ``units.json``.
 
+    Raw files whose writer was killed before it closed are first written from their spools
+    (:func:`quadcosim.spool.recover`).
+
     Parameters
     ----------
     folder : run folder
@@ -610,7 +613,13 @@ def merge_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = Non
         ``<sysid>_<name>`` → :class:`MergeStats`. A vehicle without a plant CSV is skipped with a
         warning (e.g. a run stopped before it flew).
     """
+    from quadcosim import spool
+
     folder = Path(folder)
+    # a process killed mid-run leaves its rows in a binary spool, not yet in its CSV
+    for left in sorted((folder / RAW_DIR).glob("*.csv" + spool.SUFFIX)):
+        spool.recover(left.with_name(left.name[: -len(spool.SUFFIX)]))
+        log.info("%s: written from the spool its writer left", left.name[: -len(spool.SUFFIX)])
     sources: list[tuple[int, str, Path, Path | None]] = []
     if vehicles is None:
         for p in sorted((folder / RAW_DIR).glob("*.plant.csv")):

@@ -46,3 +46,38 @@ def test_single_actuator_frame_matches_the_parser(controls, t_us, armed):
     assert single_actuator_frame(bytes(bad), 2) is None  # bad CRC
     hb = hil.encode_heartbeat(hil.Encoder(2, 1), hil.autopilot_heartbeat(True))
     assert single_actuator_frame(hb, 2) is None  # another message
+
+
+_SENT = (hil.MSG_HIL_SENSOR, hil.MSG_HIL_STATE_QUATERNION, hil.MSG_HIL_GPS, hil.MSG_HEARTBEAT)
+
+
+def _gateway_frames(t_us: int, values: list[float], seq: int) -> list[bytes]:
+    enc = hil.Encoder(4, hil.SIMULATOR_COMPONENT_ID)
+    enc.seq = seq
+    fe = FrameEncoder(enc, Home())
+    out = [v * 0.01 for v in values[:len(OUTPUT_NAMES)]] + [0.0] * max(0, len(OUTPUT_NAMES) - len(values))
+    return [fe.sensor(t_us, values[:13], 0x1FFF), fe.state(t_us, out),
+            hil.encode_heartbeat(enc, hil.SIMULATOR_HEARTBEAT)]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**50), st.lists(st.floats(-1e3, 1e3), min_size=24, max_size=24), st.integers(0, 255),
+       st.lists(st.integers(0, 2), max_size=6), st.binary(max_size=8), st.integers(0, 40))
+def test_whole_frames_equal_the_parser_or_defer_to_it(t_us, values, seq, picks, garbage, cut):
+    """Where whole_frames answers it gives the parser's frames; garbage, cuts and foreign
+    frames make it answer None (the parser then counts and drops them)."""
+    frames = _gateway_frames(t_us, values, seq)
+    fast = hil.fast_path(4, _SENT)
+    chunk = b"".join(frames[k] for k in picks)
+    got = hil.whole_frames(chunk, fast)
+    parsed = hil.FrameParser(accept_sysid=4, accept_msgids=_SENT).feed(chunk)
+    assert got == [(f.msgid, f.payload) for f in parsed]
+    if chunk:
+        assert hil.whole_frames(chunk + garbage[:1] if garbage else chunk[:-1], fast) is None
+        part = chunk[: max(0, len(chunk) - 1 - cut)]  # cut inside a frame, or at a frame's end
+        whole = hil.whole_frames(part, fast)
+        assert whole is None or whole == [(f.msgid, f.payload) for f in hil.FrameParser(4, _SENT).feed(part)]
+        assert hil.whole_frames(chunk, hil.fast_path(5, _SENT)) is None  # another system
+        assert hil.whole_frames(chunk, hil.fast_path(4, (hil.MSG_HIL_GPS,))) is None  # other messages
+    if garbage:
+        assert hil.whole_frames(garbage + chunk, fast) is None or garbage + chunk == chunk
