@@ -3,11 +3,13 @@
 Prints, for this machine:
 
 1. scenario 1 (3 vehicles, lockstep, full cascade, ANFIS and backstepping inner loops, 60 s):
-   real-time factor = simulated time / wall time of the flight (from the moment the controller
-   process starts until it has answered the last frame set; process start-up and the writing
-   of figures and report are not included and are printed apart), the controller's per-step
-   cost split into waiting for frames (gateway + round trip), planner and cascades;
-   with one gateway process for all vehicles and with one per vehicle;
+   real-time factor = simulated time / wall time of the flight (from the controller's first
+   exchange to its last answer, as ``timing.json`` gives it), and apart the seconds spent
+   before and after it in the controller process (start-up, connecting, writing its files)
+   and by the whole command (including the gateway's start and the results folder);
+   the controller's per-step cost split into waiting for frames (and the part of it spent
+   reading them), planner, cascades and answers; with one gateway process for all vehicles
+   and with one per vehicle;
 2. the same team flight with 3, 10, 30 and 100 vehicles in a triangle formation (shorter
    flights for the larger teams): real-time factor and per-step cost;
 3. memory: peak resident set size of every process of a run, summed, per vehicle;
@@ -70,7 +72,9 @@ def _per_step(t: dict) -> dict[str, float]:
 def _line(label: str, t: dict) -> str:
     p = _per_step(t)
     rss = sum(t.get("peak_rss_mb", {}).values())
-    return (f"{label:<34} x{t['real_time_factor']:6.2f} real time  {t['wall_time_s']:6.2f} s wall for {t['sim_time_s']:g} s  "
+    extra = t.get("process_wall_time_s", t["wall_time_s"]) - t["wall_time_s"]
+    return (f"{label:<34} x{t['real_time_factor']:6.2f} real time  {t['wall_time_s']:6.2f} s wall for {t['sim_time_s']:g} s "
+            f"(+ {extra:4.2f} s start-up and files; command {t.get('total_s', 0.0):5.2f} s)  "
             f"per step {p['wall']:7.0f} us = wait {p['wait']:5.0f} (receiving {p['receive']:4.0f}) + planner {p['planner']:5.0f} + cascades {p['cascades']:5.0f} "
             f"+ I/O {p['io']:5.0f} (+ rest {p['wall'] - p['wait'] - p['planner'] - p['cascades'] - p['io'] - p['traffic']:4.0f}); "
             f"controller CPU {p['cpu']:5.0f} us/step  "
@@ -147,20 +151,23 @@ def main(argv: list[str] | None = None) -> int:
 
     print("\n## what limits each figure")
     p = _per_step(results["scenario1_anfis"])
-    print(f"- scenario 1 (per team step, wall clock): waiting for the gateway {p['wait']:.0f} us (its 3 FMU steps and codec, "
-          f"the round trip, and reading + decoding the frames here), planner {p['planner']:.0f} us, 3 cascades "
-          f"{p['cascades']:.0f} us, answers + control CSV rows {p['io']:.0f} us (a send wakes the gateway, which on a busy "
-          f"2-core machine runs on this core, so the send's time includes the gateway's work for that vehicle); "
-          f"controller CPU {p['cpu']:.0f} us per step. 25x real time needs <= 160 us per step for the whole loop. "
-          f"`python bench/cascade.py` gives the cascade alone per vehicle.")  # fmt: skip
+    print(f"- scenario 1 (per team step, wall clock): {p['wall']:.0f} us = waiting {p['wait']:.0f} us (of which reading and "
+          f"decoding the frames {p['receive']:.0f} us), planner {p['planner']:.0f} us, 3 cascades {p['cascades']:.0f} us, "
+          f"3 answers + control rows {p['io']:.0f} us; controller CPU {p['cpu']:.0f} us per step (it spins while it waits, "
+          f"so CPU ~ wall). The lockstep is pipelined: a vehicle is answered as soon as its frames are in, so the step "
+          f"costs about the larger of the controller's work and the gateway's (3 plant steps, codecs, sends), plus the "
+          f"planner. 25x real time needs <= 160 us per step. `python bench/cascade.py` gives the parts alone; "
+          f"`python bench/gateway.py` the gateway's.")  # fmt: skip
     big = results.get(f"team{sizes[-1]}_1gw")
     if big:
         pb = _per_step(big)
         n = sizes[-1]
-        print(f"- {n} vehicles: per step {pb['wall']:.0f} us, i.e. {pb['wall'] / n:.0f} us per vehicle: wait {pb['wait'] / n:.0f}, "
-              f"cascade {pb['cascades'] / n:.0f}, I/O {pb['io'] / n:.0f}, planner {pb['planner'] / n:.0f} us per vehicle "
-              f"(controller CPU {pb['cpu'] / n:.0f} us per vehicle); 1x real time needs <= {4000 / n:.0f} us per vehicle "
-              f"for both processes, which in lockstep overlap only while one vehicle is stepped and the next computed.")  # fmt: skip
+        print(f"- {n} vehicles: per step {pb['wall']:.0f} us, i.e. {pb['wall'] / n:.0f} us per vehicle: wait {pb['wait'] / n:.0f} "
+              f"(reading {pb['receive'] / n:.0f}), cascade {pb['cascades'] / n:.0f}, I/O {pb['io'] / n:.0f}, planner "
+              f"{pb['planner'] / n:.0f} us per vehicle (controller CPU {pb['cpu'] / n:.0f} us per vehicle); 1x real time "
+              f"needs <= {4000 / n:.0f} us per vehicle. Both processes do Python work per vehicle and step (the "
+              f"controller: read, decode, cascade, encode, send; the gateway: read, plant step, sensors, encode, send, "
+              f"log); with the pipeline they run side by side, so the slower of the two sets the pace.")  # fmt: skip
     print("- memory: each Python process costs ~25-50 MB (interpreter, numpy, fmpy); the FMU instance itself a few MB, "
           "so the per-vehicle figure falls with team size; one gateway process per vehicle costs ~50 MB each.")
     print("- gateway processes: one process for all vehicles is as fast or faster than several on 2 cores (the runner's default).")

@@ -17,6 +17,7 @@ would dominate (see ``bench/anfis.py`` for the figure).
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -42,13 +43,24 @@ def default_paths(data_dir: str | Path | None = None) -> tuple[Path, Path, Path]
 
 
 def load_default_systems(data_dir: str | Path | None = None) -> tuple[FisFile, FisFile, FisFile]:
-    """Load the three trained systems; FileNotFoundError says how to produce them."""
-    out = []
+    """Load the three trained systems; FileNotFoundError says how to produce them.
+
+    Files already read are not read again while their size and modification time stay the same
+    (a team loads them once, not once per vehicle).
+    """
+    stamps = []
     for path in default_paths(data_dir):
-        if not path.exists():
-            raise FileNotFoundError(f"{path} not found: run `quadcosim train-anfis --out {path.parent}` to train it")
-        out.append(load_json(path))
-    return tuple(out)  # type: ignore[return-value]
+        try:
+            st = path.stat()
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{path} not found: run `quadcosim train-anfis --out {path.parent}` to train it") from None
+        stamps.append((str(path), st.st_mtime_ns, st.st_size))
+    return _load_systems(tuple(stamps))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_systems(stamps: tuple[tuple[str, int, int], ...]) -> tuple[FisFile, FisFile, FisFile]:
+    return tuple(load_json(Path(path)) for path, _mtime, _size in stamps)  # type: ignore[return-value]
 
 
 _PI = math.pi
@@ -60,13 +72,15 @@ def wrap_pi(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@functools.lru_cache(maxsize=64)
 def _compile(mf1: tuple, mf2: tuple, rows: tuple):
     """A straight-line function (x1, x2) -> ŷ of one system, its parameters written in as constants.
 
     It performs exactly the operations of :meth:`_Channel.__call__` in the same order (the
     constants are the shortest round-trip ``repr`` of each float, so they are the same bits), so
     its results are identical; it only drops the loops, tuple unpacking and list building,
-    which cost more than the arithmetic at 4 MFs per input.
+    which cost more than the arithmetic at 4 MFs per input. Compiled once per system (a team
+    of one vehicle type shares its three functions).
     """
     lines = ["def channel(x1, x2):"]
     for k, (mfs, x) in enumerate(((mf1, "x1"), (mf2, "x2"))):

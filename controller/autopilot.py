@@ -125,6 +125,13 @@ class HilClient:
         Geodetic origin of NED, as the gateway's (positions arrive as lat/lon/alt).
     name : str
         For messages.
+    estimator : quadcosim.controller.estimator.StateEstimator, optional
+        When given, :attr:`values` is its estimate from ``HIL_SENSOR`` and ``HIL_GPS`` instead
+        of the ground truth of ``HIL_STATE_QUATERNION`` (which stands in only until the
+        estimator has initialised itself). Each frame set's sensor sample is fused when the
+        set completes; a ``HIL_GPS`` frame, which the gateway sends behind its set, is fused
+        when the next set completes (before its sensor sample): the estimate of a time never
+        depends on how the bytes were split on the way.
 
     Attributes
     ----------
@@ -134,7 +141,8 @@ class HilClient:
         ``heartbeats_sent``, ``controls_clipped``, ``controls_refused``.
     """
 
-    def __init__(self, sysid: int, port: int, host: str = "127.0.0.1", home: Home | None = None, name: str = "") -> None:
+    def __init__(self, sysid: int, port: int, host: str = "127.0.0.1", home: Home | None = None, name: str = "",
+                 estimator=None) -> None:  # fmt: skip
         self.sysid = int(sysid)
         self.port = int(port)
         self.host = host
@@ -154,6 +162,8 @@ class HilClient:
         self._sensor_payload = b""
         self._state_payload = b""
         self._gps_payload = b""
+        self.estimator = estimator
+        self._gps_pending: bytes | None = None
         self._sensor_usec = -1
         self._state_usec = -2
         self._answered_usec = -1
@@ -262,6 +272,8 @@ class HilClient:
                 self._state_usec = _U64.unpack_from(payload)[0]
             elif mid == hil.MSG_HIL_GPS:
                 self._gps_payload = payload
+                if self.estimator is not None:
+                    self._gps_pending = payload
                 continue
             else:
                 continue
@@ -279,10 +291,21 @@ class HilClient:
                 elif t_us > self.time_usec:
                     self.time_usec = t_us
                     self.values = state_values(self._state_payload, self.home)
+                    if self.estimator is not None:
+                        self.values = self._estimate(self.values)
                     self._state = None
                     self.counters["frame_sets"] += 1
                     got = True
         return got
+
+    def _estimate(self, truth: tuple[float, ...]) -> tuple[float, ...]:
+        """Fuse the pending GPS fix and this set's sensor sample; the estimate once it has one."""
+        est = self.estimator
+        if self._gps_pending is not None:
+            est.update_gps(hil.decode_hil_gps(self._gps_pending))
+            self._gps_pending = None
+        est.update_sensor(hil.decode_hil_sensor(self._sensor_payload))
+        return est.values() if est.initialised else truth
 
     @property
     def state(self) -> VehicleState | None:

@@ -105,11 +105,6 @@ class _ActiveBypass:
     next_check: float = -math.inf
 
 
-def _floats3(v) -> list[float]:
-    """Three coordinates as plain floats (arrays and float lists both occur in the references)."""
-    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
-
-
 class TeamPlanner:
     """Team-level references for a :class:`quadcosim.scenario.Scenario`.
 
@@ -782,11 +777,10 @@ class TeamPlanner:
     ) -> list[tuple[float, ...]]:
         """:meth:`update` as plain floats, for the team's hot path: per vehicle the 11 floats
         of ``PositionReference.values()`` (the same numbers)."""
+        refs = self._references(t, team_states, obstacle_tracks)
+        rows = np.array(refs, dtype=float).reshape(len(refs), 9).tolist()
         yaw = self._yaw
-        out = []
-        for i, (p, v, a) in enumerate(self._references(t, team_states, obstacle_tracks)):
-            out.append((*_floats3(p), *_floats3(v), *_floats3(a), float(yaw[i]), 0.0))
-        return out
+        return [(*row, yaw[i], 0.0) for i, row in enumerate(rows)]
 
     def _sensed_leader(self, t: float, state: VehicleState | None) -> Sequence[float]:
         """The leader's position NED [m]: its state, or its reference when the state is missing or bad."""

@@ -44,6 +44,7 @@ Run config (TOML, all paths relative to the working directory, which is the resu
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import os
@@ -130,8 +131,10 @@ def dump_run_config(cfg: RunConfig) -> str:
 # -- building the controllers ---------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=32)
 def nominal_params(vehicle: str) -> NominalParams:
-    """The autopilot's nominal parameters from vehicle definition ``vehicle`` (as the plant reads it)."""
+    """The autopilot's nominal parameters from vehicle definition ``vehicle`` (as the plant
+    reads it); read once per name (the parameters are immutable)."""
     from quadcosim.vehicle import VehicleError, load_vehicle
 
     try:
@@ -153,6 +156,16 @@ def make_inner_loop(kind: str, params: NominalParams):
 
         return BacksteppingAttitude(params)
     raise ValueError(f"inner loop {kind!r} is unknown; allowed: {', '.join(INNER_LOOPS)}")
+
+
+def make_estimator(scenario, home: Home):
+    """The state estimator of one team vehicle when the scenario flies on estimates
+    (``state_source = "estimator"``), else None (ground truth)."""
+    if scenario.state_source != "estimator":
+        return None
+    from .estimator import StateEstimator
+
+    return StateEstimator(home)
 
 
 def build_cascade(vehicle: str, inner: str) -> Cascade:
@@ -189,7 +202,7 @@ class FleetLink:
         self.spin_wait = spin_wait  # s wall, see quadcosim.waiting
         #: real time: a link closed after this time is the end of the run, not a failure
         self.end_grace_usec = end_grace_usec
-        self.poller = select.poll()
+        self.poller = waiting.make_poller()
         self.by_fd = {}
         self.index = {}
         for i, c in enumerate(self.clients):
@@ -571,7 +584,9 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     traffic = TrafficReceiver(scenario, cfg.traffic_port, cfg.port_offset, home) if scenario.moving_obstacles else None
     # "connecting" also says the traffic port listens: obstacle pilots may start broadcasting
     status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
-    clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})") for i, v in enumerate(team)]
+    estimators = [make_estimator(scenario, home) for _ in team]
+    clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})",
+                         estimator=estimators[i]) for i, v in enumerate(team)]  # fmt: skip
     fleet = None
     links: list = []
     if cfg.ground_links:

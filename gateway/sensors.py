@@ -30,15 +30,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadcosim import hil
-from quadcosim.geo import Home, isa_density, isa_pressure, isa_temperature, ned_to_geodetic, pressure_altitude
+from quadcosim.geo import MAG_FIELD_NED, Home, isa_density, isa_pressure, isa_temperature, ned_to_geodetic, pressure_altitude
 
 from .plant import OUTPUT_INDEX
 
 Vec3 = tuple[float, float, float]
 
-#: Geomagnetic field near the default home (47.4° N, 8.5° E), NED [T]: total ≈ 48 µT,
-#: inclination ≈ 63.5°, declination ≈ 2.5° (WMM, rounded).
-MAG_FIELD_ZURICH: Vec3 = (2.14e-5, 0.09e-5, 4.30e-5)
+#: Geomagnetic field near the default home, NED [T] (quadcosim.geo.MAG_FIELD_NED).
+MAG_FIELD_ZURICH: Vec3 = MAG_FIELD_NED
 
 
 @dataclass(frozen=True)

@@ -119,7 +119,7 @@ class _Server:
         self.config = config
         self.stop = stop or threading.Event()
         self.links: list[_Link] = []
-        self.poller = select.poll()
+        self.poller = waiting.make_poller()
         self.fds: dict[int, tuple[str, _Link | None]] = {}
         self.started = time.monotonic()
         self.control = RealTimeControl(config.speed)

@@ -74,6 +74,11 @@ def _metres_per_rad(lat: float) -> tuple[float, float]:
 
 DEFAULT_HOME = Home()
 
+#: Geomagnetic field near the default home (47.4° N, 8.5° E), NED [T]: total ≈ 48 µT,
+#: inclination ≈ 63.5°, declination ≈ 2.5° (WMM, rounded). The simulator's magnetometer reads
+#: it; an autopilot's estimator expects it.
+MAG_FIELD_NED: tuple[float, float, float] = (2.14e-5, 0.09e-5, 4.30e-5)
+
 
 def ned_to_geodetic(x: float, y: float, z: float, home: Home = DEFAULT_HOME) -> tuple[float, float, float]:
     """NED position [m] about ``home`` → (lat [deg], lon [deg], alt [m AMSL]).

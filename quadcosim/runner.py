@@ -467,7 +467,13 @@ def run_scenario(
             error = f"the flight finished but its results could not be written: {exc}"
             status = "failed"
     timing = _timing(sc, st, wall, sim_t, procs, len(gw_files), time.monotonic() - t_start)
-    results.write_timing(folder, wall_time_s=wall, sim_time_s=sim_t, **timing)
+    # The real-time factor is that of the flight: from the controller's first exchange to its
+    # last answer (as a simulator's is measured while it runs). Starting the processes,
+    # connecting and writing the files are apart: process_wall_time_s (from starting the
+    # controller process to its exit) and total_wall_time_s (the whole command).
+    flight = st.get("timing", {}).get("wall") if isinstance(st.get("timing"), dict) else None
+    flight_wall = float(flight) if isinstance(flight, (int, float)) and flight > 0 and status == "done" else wall
+    results.write_timing(folder, wall_time_s=flight_wall, sim_time_s=sim_t, process_wall_time_s=wall, **timing)
     if status == "done":
         shutil.rmtree(work, ignore_errors=True)
     _restore_sigint(previous)

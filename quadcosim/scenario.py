@@ -33,6 +33,9 @@ Vec3 = tuple[float, float, float]
 
 MODES = ("lockstep", "realtime")
 CONTROLLERS = ("anfis", "backstepping")
+#: where the autopilot's state comes from: HIL_STATE_QUATERNION (the paper's full state), or
+#: its own estimate from HIL_SENSOR and HIL_GPS (quadcosim.controller.estimator)
+STATE_SOURCES = ("ground_truth", "estimator")
 STARTS = ("hover", "ground")
 ROLES = ("leader", "follower")
 SHAPES = ("triangle", "line", "custom")
@@ -386,6 +389,9 @@ class Scenario:
         Real-time speed factor (realtime mode).
     controller : str
         Inner loop: ``anfis`` or ``backstepping``.
+    state_source : str
+        ``ground_truth`` (``HIL_STATE_QUATERNION``, the paper's full state) or ``estimator``
+        (each autopilot's own estimate from ``HIL_SENSOR`` and ``HIL_GPS``).
     seed : int
         Seed of every random generator of the run.
     epoch : datetime
@@ -402,6 +408,7 @@ class Scenario:
     mode: str = "lockstep"
     speed: float = 1.0
     controller: str = "anfis"
+    state_source: str = "ground_truth"
     seed: int = 0
     epoch: _dt.datetime = DEFAULT_EPOCH
     start: str = "hover"
@@ -714,6 +721,7 @@ def _top_level(r: _Reader) -> dict[str, Any]:
         "mode": r.string("mode", "lockstep", MODES),
         "speed": r.number("speed", 1.0, lo=0.0, lo_open=True, hi=1000.0, unit="(real-time factor)"),
         "controller": r.string("controller", "anfis", CONTROLLERS),
+        "state_source": r.string("state_source", "ground_truth", STATE_SOURCES),
         "seed": r.integer("seed", 0, lo=0),
         "epoch": _epoch(r),
         "start": r.string("start", "hover", STARTS),
