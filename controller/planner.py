@@ -312,6 +312,12 @@ class TeamPlanner:
         return [{"t": e.t, "kind": e.kind, "detail": e.detail} for e in self.events]
 
     @property
+    def senses_leader(self) -> bool:
+        """True while the planner needs the leader's state: stationary obstacles are still to be
+        detected around it (otherwise :meth:`update` may be given None for it)."""
+        return len(self._detected) < len(self.obstacles)
+
+    @property
     def evading(self) -> bool:
         """True while a moving-obstacle evasion offset is requested or still applied."""
         return abs(self._target_offset) > 0 or abs(self._offset.w) > 0.05

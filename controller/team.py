@@ -610,7 +610,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         # where they are used: the leader's for the planner, every one for the hooks
         states: list[VehicleState | None] = [None] * len(team)
         leader = planner.leader
-        step: dict = {}  # the planner's output for the step being answered: t, refs, mode, armed
+        step: list = [None, "", ()]  # the planner's output for the step being answered: refs, mode, armed
 
         def plan(t_us: int) -> None:
             """Run the planner for time t_us [µs] (the leader's state of that time is in)."""
@@ -619,10 +619,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             # lockstep waits for the broadcast of this very time (determinism); real time takes the latest
             tracks = traffic.tracks_at(t_us, cfg.broadcast_wait if lockstep else 0.0) if traffic is not None else None
             b = time.perf_counter()
-            states[leader] = clients[leader].state
-            step["refs"] = planner.update_values(t, states, tracks)
-            step["mode"] = "takeoff" if t < climb else planner.mode
-            step["armed"] = planner.armed
+            states[leader] = clients[leader].state if planner.senses_leader else None
+            step[:] = planner.update_values(t, states, tracks), "takeoff" if t < climb else planner.mode, planner.armed
             timing.traffic += b - a
             timing.planner += time.perf_counter() - b
             timing.steps += 1
@@ -632,8 +630,9 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             """Vehicle i's cascade on its fresh state and the step's reference; send, log, hooks."""
             c0 = time.perf_counter()
             client = clients[i]
-            ref = step["refs"][i]
-            mode, armed = step["mode"], step["armed"][i]
+            refs, mode, armed = step
+            ref = refs[i]
+            armed = armed[i]
             if hooks:
                 # the hooks take the full output objects (the same numbers as step_floats)
                 states[i] = client.state

@@ -42,3 +42,33 @@ def test_mix_plus_values_equals_mix_including_saturation() -> None:
         expected = (*m.omega.tolist(), m.thrust_clipped, m.roll_clipped, m.pitch_clipped, m.yaw_clipped)
         assert repr(mix_plus_values(*u, p)) == repr(expected)
     assert scaled > 1000  # the saturated branch was exercised
+
+
+def test_step_floats_and_update_values_equal_the_object_paths() -> None:
+    """The team's hot path (planner floats into Cascade.step_floats) gives the numbers of
+    TeamPlanner.update into Cascade.step, through a stationary-obstacle bypass."""
+    from pathlib import Path
+
+    from quadcosim.controller.planner import TeamPlanner
+    from quadcosim.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper_scenario2_static.toml")
+    pa, pb = TeamPlanner(sc), TeamPlanner(sc)
+    ca = [build_cascade("os4", "anfis") for _ in sc.team]
+    cb = [build_cascade("os4", "anfis") for _ in sc.team]
+    modes = set()
+    for k in range(0, 60000, 3):  # 0 … 240 s, every third step: the whole bypass
+        t = k * 0.004
+        refs = pa.update(t, [None] * len(sc.team))
+        rows = pb.update_values(t, [None] * len(sc.team))
+        assert pa.mode == pb.mode
+        modes.add(pa.mode)
+        for i, (r, row) in enumerate(zip(refs, rows)):
+            assert r.values() == row, (t, i)
+            # each vehicle flies its reference exactly (state = reference position, at rest)
+            s = VehicleState(t, r.position, r.velocity * 0.9, np.zeros(3), np.zeros(3))
+            o = ca[i].step(s, r, 0.004)
+            v = cb[i].step_floats(s.values(), row, 0.004)
+            assert v[3:7] == (o.commands.U1, o.commands.U2, o.commands.U3, o.commands.U4)
+            assert v[7:] == tuple(o.omega.tolist())
+    assert {"formation", "line", "bypass", "resume"} <= modes
