@@ -32,6 +32,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: flights of scenario 1 per inner loop (the median is reported)
+REPEATS = 3
 
 
 def _team_scenario(n: int, duration: float):
@@ -121,9 +123,13 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     print(f"\n## scenario 1: 3 vehicles, {d1:g} s (target >= 25x real time)")
     for inner in ("anfis", "backstepping"):
-        t = _fly(s1, tmp, controller=inner)
+        # three flights, the median shown: on a shared 2-core machine one flight can be 10 % off
+        runs = sorted((_fly(s1, tmp, controller=inner) for _ in range(REPEATS)), key=lambda r: r["real_time_factor"])
+        t = runs[len(runs) // 2]
         results[f"scenario1_{inner}"] = t
+        results[f"scenario1_{inner}_runs_rtf"] = [r["real_time_factor"] for r in runs]
         print(_line(f"{inner}, 1 gateway process", t))
+        print(f"{'':<34} (median of {REPEATS} flights; real-time factors " + ", ".join(f"x{r['real_time_factor']:.2f}" for r in runs) + ")")
     t = _fly(s1, tmp, controller="anfis", gateway_processes=3)
     results["scenario1_anfis_3gw"] = t
     print(_line("anfis, 3 gateway processes", t))
