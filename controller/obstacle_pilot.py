@@ -232,7 +232,7 @@ def fly_obstacles(scenario, cfg) -> int:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
         lockstep = scenario.mode == "lockstep"
         grace = None if lockstep else max(0, end_usec - int(0.5e6))
-        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait)
+        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.pilot_spin_wait)
         while True:
             try:
                 fresh = fleet.gather(need_all=lockstep)

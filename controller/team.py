@@ -39,6 +39,7 @@ Run config (TOML, all paths relative to the working directory, which is the resu
     broadcast_wait = 30.0          # s wall, waiting for an obstacle broadcast before going on
     ground_links = false           # one GroundLink per team vehicle (PX4-style UDP to ground stations)
     spin_wait = 0.0005             # s wall: non-blocking polls before a lockstep wait blocks (quadcosim.waiting)
+    pilot_spin_wait = 0.0005       # s wall: the same for the obstacle pilots' process
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ class RunConfig:
     broadcast_wait: float = 30.0
     ground_links: bool = False
     spin_wait: float = waiting.DEFAULT_SPIN
+    pilot_spin_wait: float = waiting.DEFAULT_SPIN
 
 
 def load_run_config(path: str | Path) -> RunConfig:

@@ -385,7 +385,10 @@ def run_scenario(
 
     fmu = ensure_fmu()  # built once here, not by every gateway process at once
     gw_mappings = gateway_configs(sc, offset, gateway_processes, sc.mode == "realtime", sc.speed)
-    spin = lockstep_spin(len(gw_mappings) + 1 + (1 if sc.moving_obstacles else 0))
+    # the gateways and the team spin when each has a core; the obstacle pilots (a small share of
+    # the work, their UAVs stepped apart from the team's) only when every process has one
+    spin = lockstep_spin(len(gw_mappings) + 1)
+    pilot_spin = lockstep_spin(len(gw_mappings) + 1 + (1 if sc.moving_obstacles else 0))
     gw_files = []
     for k, mapping in enumerate(gw_mappings):
         mapping["gateway"]["fmu"] = str(fmu)
@@ -398,7 +401,7 @@ def run_scenario(
         scenario=results.SCENARIO_FILE, port_offset=offset, traffic_port=traffic_port(offset),
         controller=sc.controller, raw_dir=results.RAW_DIR, status_file=f"{WORK_DIR}/status.json",
         frame_timeout=GIVE_UP_AFTER if sc.mode == "lockstep" else 3600.0, ground_links=ground_links,
-        spin_wait=spin,
+        spin_wait=spin, pilot_spin_wait=pilot_spin,
     )  # fmt: skip
     (work / "run.toml").write_text(dump_run_config(run_cfg), encoding="utf-8")
 
