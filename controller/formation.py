@@ -114,16 +114,14 @@ class Blend:
     ``about`` (a reference function, the leader's), the blend is polar about it: the radius
     and the angle of the horizontal offset from ``about`` are interpolated, so the distance to
     that vehicle stays between its start and end values (used for joining the formation, where
-    a straight blend could pass close to the leader); velocity and acceleration are then
-    central differences (h = 1 ms) of the blended position.
+    a straight blend could pass close to the leader); velocity and acceleration are the exact
+    derivatives of that blend (see :meth:`_polar_triple`).
     """
 
     def __init__(self, a: RefFn, b: RefFn, t0: float, duration: float, about: RefFn | None = None) -> None:
         if not duration > 0:
             raise ValueError(f"blend duration must be > 0 s, got {duration!r}")
         self.a, self.b, self.t0, self.duration, self.about = a, b, float(t0), float(duration), about
-        self._pos_a, self._pos_b = _position_fn(a), _position_fn(b)
-        self._pos_about = _position_fn(about) if about is not None else None
 
     @property
     def t_end(self) -> float:
@@ -146,56 +144,63 @@ class Blend:
             v = va + lam * (vb - va) + d1 * dp
             a = aa + lam * (ab - aa) + 2 * d1 * (vb - va) + d2 * dp
             return p, v, a
-        h = 1e-3
-        xm, ym, zm = self._polar(t - h)
-        x0, y0, z0 = self._polar(t)
-        xp, yp, zp = self._polar(t + h)
-        h2 = 2 * h
-        hh = h**2
-        return (np.array([x0, y0, z0]),
-                np.array([(xp - xm) / h2, (yp - ym) / h2, (zp - zm) / h2]),
-                np.array([(xp - 2 * x0 + xm) / hh, (yp - 2 * y0 + ym) / hh, (zp - 2 * z0 + zm) / hh]))
+        return self._polar_triple(t, tau)
 
-    def _polar(self, t: float) -> tuple[float, float, float]:
-        lam = smoothstep5((t - self.t0) / self.duration)[0]
-        ax, ay, az = self._pos_a(t)
-        bx, by, bz = self._pos_b(t)
-        cx, cy, _ = self._pos_about(t)  # type: ignore[misc]
-        rax, ray, rbx, rby = ax - cx, ay - cy, bx - cx, by - cy
-        rho_a, rho_b = math.hypot(rax, ray), math.hypot(rbx, rby)
-        z = az + lam * (bz - az)
-        if rho_a < 1e-6 or rho_b < 1e-6:
-            return ax + lam * (bx - ax), ay + lam * (by - ay), z
-        ang_a = math.atan2(ray, rax)
-        dang = (math.atan2(rby, rbx) - ang_a + math.pi) % (2 * math.pi) - math.pi
+    def _polar_triple(self, t: float, tau: float) -> Triple:
+        """The polar blend and its exact first and second derivatives at ``t``.
+
+        With r = p − p_about (horizontal) for each end: ρ = |r|, ρ̇ = r·ṙ/ρ,
+        ρ̈ = (|ṙ|² + r·r̈ − ρ̇²)/ρ, α = atan2(r_y, r_x), α̇ = (r × ṙ)/ρ², α̈ = (r × r̈)/ρ² − 2α̇ρ̇/ρ;
+        ρ and α are blended with λ (ρ = ρ_a + λ(ρ_b − ρ_a), differentiated by the product rule)
+        and p = p_about + ρ(cos α, sin α), v and a by the chain rule; z is blended linearly.
+        """
+        lam, d1, d2 = smoothstep5(tau)
+        d1 /= self.duration
+        d2 /= self.duration**2
+        (pax, pay, paz), (vax, vay, vaz), (aax, aay, aaz) = (x.tolist() for x in self.a(t))
+        (pbx, pby, pbz), (vbx, vby, vbz), (abx, aby, abz) = (x.tolist() for x in self.b(t))
+        (pcx, pcy, _), (vcx, vcy, _), (acx, acy, _) = (x.tolist() for x in self.about(t))  # type: ignore[misc]
+        z = paz + lam * (pbz - paz)
+        vz = vaz + lam * (vbz - vaz) + d1 * (pbz - paz)
+        az = aaz + lam * (abz - aaz) + 2 * d1 * (vbz - vaz) + d2 * (pbz - paz)
+        ra, rb = _polar_of(pax - pcx, pay - pcy, vax - vcx, vay - vcy, aax - acx, aay - acy), \
+            _polar_of(pbx - pcx, pby - pcy, vbx - vcx, vby - vcy, abx - acx, aby - acy)  # fmt: skip
+        if ra is None or rb is None:
+            # an end at the centre has no angle: blend that pair of axes straight
+            x, y = pax + lam * (pbx - pax), pay + lam * (pby - pay)
+            vx = vax + lam * (vbx - vax) + d1 * (pbx - pax)
+            vy = vay + lam * (vby - vay) + d1 * (pby - pay)
+            ax = aax + lam * (abx - aax) + 2 * d1 * (vbx - vax) + d2 * (pbx - pax)
+            ay = aay + lam * (aby - aay) + 2 * d1 * (vby - vay) + d2 * (pby - pay)
+            return np.array([x, y, z]), np.array([vx, vy, vz]), np.array([ax, ay, az])
+        rho_a, drho_a, ddrho_a, ang_a, dang_a, ddang_a = ra
+        rho_b, drho_b, ddrho_b, ang_b, dang_b, ddang_b = rb
+        dang = (ang_b - ang_a + math.pi) % (2 * math.pi) - math.pi
         rho = rho_a + lam * (rho_b - rho_a)
+        drho = drho_a + lam * (drho_b - drho_a) + d1 * (rho_b - rho_a)
+        ddrho = ddrho_a + lam * (ddrho_b - ddrho_a) + 2 * d1 * (drho_b - drho_a) + d2 * (rho_b - rho_a)
         ang = ang_a + lam * dang
-        return cx + rho * math.cos(ang), cy + rho * math.sin(ang), z
+        w = dang_a + lam * (dang_b - dang_a) + d1 * dang
+        dw = ddang_a + lam * (ddang_b - ddang_a) + 2 * d1 * (dang_b - dang_a) + d2 * dang
+        c, s = math.cos(ang), math.sin(ang)
+        radial, tangential = ddrho - rho * w * w, 2 * drho * w + rho * dw
+        return (np.array([pcx + rho * c, pcy + rho * s, z]),
+                np.array([vcx + drho * c - rho * w * s, vcy + drho * s + rho * w * c, vz]),
+                np.array([acx + radial * c - tangential * s, acy + radial * s + tangential * c, az]))
 
 
-def with_position(fn: RefFn, position: Callable[[float], Sequence[float]]) -> RefFn:
-    """Attach to ``fn`` a cheaper ``position(t)`` giving the same numbers as ``fn(t)[0]`` as floats.
-
-    Polar blends need only positions (at three times per call), so a reference function that
-    can give its position without building velocity and acceleration arrays says so this way.
-    """
-    fn.position = position  # type: ignore[attr-defined]
-    return fn
-
-
-def _position_fn(fn: RefFn) -> Callable[[float], Sequence[float]]:
-    """``t -> (x, y, z)`` floats of a reference function: its ``position`` if it has one."""
-    pos = getattr(fn, "position", None)
-    if pos is not None:
-        return pos
-    return lambda t: _xyz(fn(t)[0])
-
-
-def _xyz(p: object) -> list[float]:
-    """The three coordinates of a position as plain floats."""
-    if isinstance(p, np.ndarray):
-        return p.tolist()
-    return [float(v) for v in p]  # type: ignore[attr-defined]
+def _polar_of(rx: float, ry: float, vx: float, vy: float, ax: float, ay: float) -> tuple[float, ...] | None:
+    """(ρ, ρ̇, ρ̈, α, α̇, α̈) of a horizontal offset r with rates ṙ = v, r̈ = a [m, m/s, m/s²];
+    None when r is too short to have an angle (< 1 µm)."""
+    rho = math.hypot(rx, ry)
+    if rho < 1e-6:
+        return None
+    drho = (rx * vx + ry * vy) / rho
+    ddrho = (vx * vx + vy * vy + rx * ax + ry * ay - drho * drho) / rho
+    rr = rho * rho
+    dang = (rx * vy - ry * vx) / rr
+    ddang = (rx * ay - ry * ax) / rr - 2.0 * dang * drho / rho
+    return rho, drho, ddrho, math.atan2(ry, rx), dang, ddang
 
 
 def hold(point: Sequence[float]) -> RefFn:

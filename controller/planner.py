@@ -57,7 +57,7 @@ from .avoidance import (
     distance_to_rectangle,
     evasion_offset,
 )
-from .formation import Blend, Heading, RefFn, line_lags, rigid_slot, smoothstep5, trail_slot, transition_time, with_position
+from .formation import Blend, Heading, RefFn, line_lags, rigid_slot, smoothstep5, trail_slot, transition_time
 from .formation import hold as hold_point
 from .path import Line, PathReference, SpeedProfile, leader_path, right_normal
 from .types import PositionReference, VehicleState
@@ -177,7 +177,7 @@ class TeamPlanner:
         join_t0 = self.climb_time if sc.start == "ground" else 0.0  # type: ignore[attr-defined]
         self._fn: dict[int, RefFn] = {}
         leader0 = self._leader_fn(0.0)[0]
-        about = with_position(lambda t: self._leader_fn(t), self._leader_xyz)
+        about = self._leader_fn
         for k, i in enumerate(self.followers):
             # the start offset from the leader, carried along with it until the join blends it
             # into the slot (a world-fixed start would swing about the moving leader)
@@ -215,25 +215,12 @@ class TeamPlanner:
         memo[t] = out
         return out
 
-    def _leader_xyz(self, t: float) -> list[float]:
-        """The leader's reference position at t as floats (the numbers of ``_leader_fn(t)[0]``)."""
-        memo = self._leader_memo()
-        key = (t, "xyz")
-        hit = memo.get(key)
-        if hit is None:
-            if self._cmd is None and self._leader_blend is None and t not in memo:
-                hit = self.path(t).position.tolist()
-            else:
-                hit = self._leader_fn(t)[0].tolist()
-            memo[key] = hit
-        return list(hit)
-
     def _leader_memo(self) -> dict:
         """The leader's reference by time, kept while what defines it stays the same object.
 
-        Every follower's slot and blend asks for the leader's reference, some at three times
-        per step, and the leader's own reference is asked again: evaluating it once per time
-        is the same numbers at a fraction of the cost. The memo holds only the returned
+        Every follower's slot and blend asks for the leader's reference, and the leader's own
+        reference is asked again: evaluating it once per time is the same numbers at a
+        fraction of the cost. The memo holds only the returned
         values, which nobody modifies in place.
         """
         key = self._memo_key
@@ -247,28 +234,10 @@ class TeamPlanner:
         return s.position, s.velocity, s.acceleration
 
     def _carried_fn(self, rel: np.ndarray) -> RefFn:
-        rx, ry, rz = rel.tolist()
-
-        def position(t: float) -> list[float]:
-            x, y, z = self._leader_xyz(t)
-            return [x + rx, y + ry, z + rz]  # as p_L + o in rigid_slot
-
-        return with_position(lambda t: rigid_slot(self._leader_fn(t), rel, "world"), position)
+        return lambda t: rigid_slot(self._leader_fn(t), rel, "world")
 
     def _rigid_fn(self, k: int) -> RefFn:
-        def fn(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            return rigid_slot(self._leader_fn(t), self._offsets[k], self.form.frame, self._heading)
-
-        def position(t: float) -> list[float]:
-            x, y, z = self._leader_xyz(t)
-            ox, oy, oz = self._offsets[k].tolist()
-            if self.form.frame == "world":
-                return [x + ox, y + oy, z + oz]
-            # the rotated offset of rigid_slot, term by term
-            c, s = math.cos(self._heading.psi), math.sin(self._heading.psi)
-            return [x + (c * ox - s * oy), y + (s * ox + c * oy), z + oz]
-
-        return with_position(fn, position)
+        return lambda t: rigid_slot(self._leader_fn(t), self._offsets[k], self.form.frame, self._heading)
 
     def _trail_fn(self, k: int) -> RefFn:
         return lambda t: trail_slot(self.path, t, self._lags[k])

@@ -582,7 +582,9 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     cascades = [build_cascade(v.vehicle, inner) for v in team]
     omega_max = [c.params.omega_max for c in cascades]
     planner = TeamPlanner(scenario)
-    logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, dt) for i, v in enumerate(team)]
+    estimating = scenario.state_source == "estimator"
+    logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, dt, estimate=estimating)
+            for i, v in enumerate(team)]  # fmt: skip
     traffic = TrafficReceiver(scenario, cfg.traffic_port, cfg.port_offset, home) if scenario.moving_obstacles else None
     # "connecting" also says the traffic port listens: obstacle pilots may start broadcasting
     status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
@@ -649,7 +651,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
                 if grace is None or client.time_usec < grace:
                     raise
                 # real time: the gateway ended while older frames were being answered
-            logs[i].write_values(client.time_usec, ref[0], ref[1], ref[2], v, mode)
+            logs[i].write_values(client.time_usec, ref[0], ref[1], ref[2], v, mode, client.values[1:10] if estimating else ())
             f = time.perf_counter()
             if hooks:
                 for hook in hooks:

@@ -9,6 +9,10 @@ Columns (as :mod:`quadcosim.results` merges them with the gateway's plant CSV)::
     omega_cmd_1 … omega_cmd_4          rotor speed commands after the mixer [rad/s]
     mode                               what the vehicle was doing (text, e.g. "formation")
 
+A vehicle flying on its own estimate (``state_source = "estimator"``) also logs the state it
+flew on, before ``mode``: ``x_est y_est z_est`` [m NED], ``vx_est vy_est vz_est`` [m/s],
+``phi_est theta_est psi_est`` [rad] (:data:`ESTIMATE_COLUMNS`).
+
 ``t`` is written as ``time_usec / 1e6`` of the sensor frame, which is the time key the merge
 joins on. Numbers are written with ``repr`` (shortest round-trip text), so two identical runs
 give identical files. While the run flies the rows are spooled binary (:mod:`quadcosim.spool`);
@@ -28,6 +32,11 @@ COLUMNS: tuple[str, ...] = (
     "U1", "U2", "U3", "U4", "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4", "mode",
 )  # fmt: skip
 
+
+#: the estimated state, logged by a vehicle that flies on its estimator (inserted before ``mode``)
+ESTIMATE_COLUMNS: tuple[str, ...] = (
+    "x_est", "y_est", "z_est", "vx_est", "vy_est", "vz_est", "phi_est", "theta_est", "psi_est",
+)  # fmt: skip
 
 #: what the ``mode`` column may hold: the climb of a ground start, then the planner's modes
 MODES: tuple[str, ...] = ("takeoff", *PLANNER_MODES)
@@ -54,16 +63,21 @@ class ControlLog:
         uses the same, so rows match). Steps are counted from ``time_usec / dt_usec``.
     dt : float
         Control step [s], to count steps from time stamps.
+    estimate : bool
+        Add the :data:`ESTIMATE_COLUMNS` (the rows then need ``est``).
     """
 
-    def __init__(self, path: str | Path, every: int = 1, dt: float = 0.004) -> None:
+    def __init__(self, path: str | Path, every: int = 1, dt: float = 0.004, estimate: bool = False) -> None:
         if isinstance(every, bool) or not isinstance(every, int) or every < 1:
             raise ValueError(f"every must be an integer >= 1 (write every n-th step), got {every!r}")
         self.path = Path(path)
         self.every = every
         self.dt_usec = int(round(dt * 1e6))
-        self._spool: RowSpool | None = RowSpool(self.path, COLUMNS, {len(COLUMNS) - 1: MODES})
-        self._mode_index = {m: self._spool.label_index(len(COLUMNS) - 1, m) for m in MODES}
+        self.columns = (*COLUMNS[:-1], *ESTIMATE_COLUMNS, COLUMNS[-1]) if estimate else COLUMNS
+        self.estimate = estimate
+        mode_col = len(self.columns) - 1
+        self._spool: RowSpool | None = RowSpool(self.path, self.columns, {mode_col: MODES})
+        self._mode_index = {m: self._spool.label_index(mode_col, m) for m in MODES}
 
     @property
     def rows(self) -> int:
@@ -81,9 +95,11 @@ class ControlLog:
         x, y, z = _floats(pos_ref)
         self.write_values(time_usec, x, y, z, (*_floats(att_ref), *_floats(commands), *_floats(omega)), mode)
 
-    def write_values(self, time_usec: int, x_ref: float, y_ref: float, z_ref: float, values: tuple, mode: str) -> None:
+    def write_values(self, time_usec: int, x_ref: float, y_ref: float, z_ref: float, values: tuple, mode: str,
+                     est: tuple = ()) -> None:  # fmt: skip
         """:meth:`write` on plain floats (the same bytes): ``values`` are the 11 floats
-        (φ_d, θ_d, ψ_d [rad], U1, U2, U3 [N], U4 [N·m], Ω1…Ω4 [rad/s]) of ``Cascade.step_values``.
+        (φ_d, θ_d, ψ_d [rad], U1, U2, U3 [N], U4 [N·m], Ω1…Ω4 [rad/s]) of ``Cascade.step_values``;
+        ``est`` the 9 floats of the estimate (with ``estimate=True``: position, velocity, Euler).
 
         Raises
         ------
@@ -97,8 +113,13 @@ class ControlLog:
             return
         m = self._mode_index.get(mode)
         if m is None:
-            m = spool.label_index(len(COLUMNS) - 1, mode)  # raises, naming the allowed modes
-        spool.add((time_usec / 1e6, x_ref, y_ref, z_ref, *values, m))
+            m = spool.label_index(len(self.columns) - 1, mode)  # raises, naming the allowed modes
+        if self.estimate:
+            if len(est) != len(ESTIMATE_COLUMNS):
+                raise ValueError(f"est must be the {len(ESTIMATE_COLUMNS)} floats {ESTIMATE_COLUMNS}, got {len(est)}")
+            spool.add((time_usec / 1e6, x_ref, y_ref, z_ref, *values, *est, m))
+        else:
+            spool.add((time_usec / 1e6, x_ref, y_ref, z_ref, *values, m))
 
     def close(self) -> None:
         """Write the CSV, then release the spool (idempotent)."""

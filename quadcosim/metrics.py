@@ -189,6 +189,28 @@ def attitude_stats(vehicle: VehicleRun) -> dict[str, dict[str, float]]:
     return out
 
 
+def estimation_error(vehicle: VehicleRun) -> dict[str, object]:
+    """How far the state a vehicle flew on was from the plant's truth, when it flew on an
+    estimate (``*_est`` columns; empty dict otherwise).
+
+    Position and velocity: RMS and peak of the error norm |p̂ − p| [m], |v̂ − v| [m/s]; attitude:
+    RMS and peak of each angle's error [rad] (ψ wrapped to [−π, π)).
+    """
+    d = vehicle.data
+    if not vehicle.has("x_est", "y_est", "z_est", "vx_est", "vy_est", "vz_est", "phi_est", "theta_est", "psi_est"):
+        return {}
+    out: dict[str, object] = {}
+    for key, cols in (("position_m", ("x", "y", "z")), ("velocity_m_s", ("vx", "vy", "vz"))):
+        e = np.linalg.norm(np.column_stack([d[c + "_est"] - d[c] for c in cols]), axis=1)
+        out[key] = {"rms": rms(e), "peak": _peak(e)}
+    att = {}
+    for c in ("phi", "theta", "psi"):
+        e = wrap_angle(d[c + "_est"] - d[c])
+        att[c] = {"rms": rms(e), "peak": _peak(e)}
+    out["attitude_rad"] = att
+    return out
+
+
 def _peak(a: np.ndarray) -> float:
     a = np.abs(np.asarray(a, dtype=float))
     a = a[np.isfinite(a)]
@@ -652,7 +674,8 @@ def compute_metrics(run: Run, settings: MetricSettings | None = None) -> dict[st
     """Every metric of a run as a JSON-able dict (floats rounded, see :func:`round_floats`).
 
     Keys: ``scenario``, ``duration_s``, ``settings``, ``vehicles`` (per vehicle: ``tracking_rmse_m``,
-    ``attitude``, ``control_effort``), ``formation``, ``separation`` (team members),
+    ``attitude``, ``control_effort``, and ``estimation_error`` for a vehicle that flew on its
+    estimate), ``formation``, ``separation`` (team members),
     ``obstacles``, ``disturbances``, ``modes`` (the leader's, :func:`mode_intervals`).
     """
     settings = settings or MetricSettings()
@@ -667,6 +690,9 @@ def compute_metrics(run: Run, settings: MetricSettings | None = None) -> dict[st
             "attitude": attitude_stats(v),
             "control_effort": control_effort(v),
         }
+        est = estimation_error(v)
+        if est:
+            vehicles[v.name]["estimation_error"] = est  # type: ignore[index]
     t_all = [v.t for v in run.vehicles if len(v.t)]
     duration = max(float(t[-1]) for t in t_all) - min(float(t[0]) for t in t_all) if t_all else 0.0
     metrics = {

@@ -88,6 +88,16 @@ def metrics_tables(m: Mapping[str, object]) -> list[str]:
          "∫U2² [N²s]", "∫U3² [N²s]", "∫U4² [N²m²s]"],
         rows,
     )
+    est_rows = [[name, _get(v, "estimation_error", "position_m", "rms"), _get(v, "estimation_error", "position_m", "peak"),
+                 _get(v, "estimation_error", "velocity_m_s", "rms"), *(_get(v, "estimation_error", "attitude_rad", a, "rms")
+                 for a in ("phi", "theta", "psi"))]
+                for name, v in vehicles.items() if "estimation_error" in v]  # type: ignore[union-attr]  # fmt: skip
+    if est_rows:
+        lines += ["", "### State estimation", "",
+                  "The autopilots flew on their own estimates from HIL_SENSOR and HIL_GPS; their error "
+                  "against the plant's state:", ""]
+        lines += _table(["vehicle", "position RMS [m]", "position peak [m]", "velocity RMS [m/s]",
+                         "φ RMS [rad]", "θ RMS [rad]", "ψ RMS [rad]"], est_rows)  # fmt: skip
     form = m.get("formation") or {}
     if form:
         lines += ["", "### Formation", "",

@@ -83,6 +83,9 @@ _UNIT_PATTERNS: tuple[tuple[re.Pattern[str], str], ...] = (
     (re.compile(r"^(x|y|z)_ref$"), "m"),
     (re.compile(r"^v(x|y|z)_ref$"), "m/s"),
     (re.compile(r"^(phi|theta|psi)_ref$"), "rad"),
+    (re.compile(r"^(x|y|z)_est$"), "m"),
+    (re.compile(r"^v(x|y|z)_est$"), "m/s"),
+    (re.compile(r"^(phi|theta|psi)_est$"), "rad"),
 )
 
 _TELEMETRY_NAME = re.compile(r"^(?P<sysid>\d+)_(?P<name>.+)\.csv$")

@@ -34,3 +34,10 @@ def test_formation_holds_on_estimates_and_reruns_are_identical(tmp_path, port_of
     # flying on estimates, not on the truth: with the ground truth the same team holds its
     # slots to millimetres (the paper's scenario 1 test asks 5 cm)
     assert f["rmse_after_convergence_m"] > 0.01
+    # what they flew on is logged next to the truth: decimetres of position, mrad of attitude
+    for name, v in m["vehicles"].items():
+        e = v["estimation_error"]
+        assert 0.0 < e["position_m"]["rms"] < 0.2, name
+        assert e["velocity_m_s"]["rms"] < 0.1, name
+        assert all(e["attitude_rad"][a]["rms"] < 0.01 for a in ("phi", "theta", "psi")), name
+    assert "x_est" in leader.data and "psi_est" in leader.data
