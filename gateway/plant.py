@@ -6,8 +6,9 @@ names (rotor speeds in rad/s, forces in N in NED, torques in N·m in body FRD, w
 
 The hot path (``set_rotor_commands`` → ``step`` → ``outputs_view``) makes three raw ctypes
 calls per step (fmi2SetReal, fmi2DoStep, fmi2GetReal, plus one fmi2GetBoolean for
-``on_ground``) on value references and ctypes arrays prepared once; nothing is allocated and
-the instance is never re-instantiated.
+``on_ground``) on value references and ctypes arrays prepared once, through prototypes
+without argtypes so that ctypes converts no argument per call; nothing is allocated and the
+instance is never re-instantiated.
 
 Example
 -------
@@ -214,12 +215,23 @@ class Plant:
         self._n_real_out = len(_REAL_OUTPUTS)
         self._n_bool_out = len(_BOOLEAN_OUTPUTS)
         self._contiguous = bool(np.all(self._real_slots == np.arange(len(_REAL_OUTPUTS))))
-        self._do_step = self._fn["fmi2DoStep"]
-        self._set_real = self._fn["fmi2SetReal"]
-        self._get_real = self._fn["fmi2GetReal"]
-        self._get_bool = self._fn["fmi2GetBoolean"]
+        # The per-step calls go through prototypes without argtypes, every argument already a
+        # ctypes object (component pointer, sizes, times): ctypes then converts nothing per
+        # argument, about half of what a call costs. Same C functions, same arguments.
+        bare = ctypes.CFUNCTYPE(ctypes.c_int)
+        self._do_step, self._set_real, self._get_real, self._get_bool = (
+            bare(ctypes.cast(self._fn[name], ctypes.c_void_p).value)
+            for name in ("fmi2DoStep", "fmi2SetReal", "fmi2GetReal", "fmi2GetBoolean")
+        )
+        self._cp = ctypes.c_void_p(self._c)
+        self._n_in_c = ctypes.c_size_t(len(INPUT_NAMES))
+        self._n_real_out_c = ctypes.c_size_t(self._n_real_out)
+        self._n_bool_out_c = ctypes.c_size_t(self._n_bool_out)
+        self._t_c = ctypes.c_double(0.0)  # fmi2DoStep's arguments [s], set before each call
+        self._dt_c = ctypes.c_double(0.0)
+        self._bool_slot = self._bool_slots[0] if len(self._bool_slots) == 1 else None
         # The start values of the inputs are the FMU's, so the first step changes nothing.
-        self._get_real(self._c, self._in_vr, len(INPUT_NAMES), self._in_buf)
+        self._get_real(self._cp, self._in_vr, self._n_in_c, self._in_buf)
         self._refresh()
 
     # -- contract checks ---------------------------------------------------------------------
@@ -291,20 +303,23 @@ class Plant:
             raise self._fail(function, status)
 
     def _refresh(self) -> None:
-        c = self._c
+        c = self._cp
         # Real outputs come first in OUTPUT_NAMES (checked at start-up): read them in place.
         target = self._out_buf if self._contiguous else self._real_out_buf
-        status = self._get_real(c, self._real_out_vr, self._n_real_out, target)
+        status = self._get_real(c, self._real_out_vr, self._n_real_out_c, target)
         if status > fmi2.fmi2Warning:
             raise self._fail("fmi2GetReal", status)
-        status = self._get_bool(c, self._bool_out_vr, self._n_bool_out, self._bool_out_buf)
+        status = self._get_bool(c, self._bool_out_vr, self._n_bool_out_c, self._bool_out_buf)
         if status > fmi2.fmi2Warning:
             raise self._fail("fmi2GetBoolean", status)
         out = self._out_buf
         if not self._contiguous:
             self._out_np[self._real_slots] = self._real_out_np
-        for slot, value in zip(self._bool_slots, self._bool_out_buf):
-            out[slot] = 1.0 if value else 0.0
+        if self._bool_slot is not None:  # the contract's one Boolean (on_ground)
+            out[self._bool_slot] = 1.0 if self._bool_out_buf[0] else 0.0
+        else:
+            for slot, value in zip(self._bool_slots, self._bool_out_buf):
+                out[slot] = 1.0 if value else 0.0
 
     # -- the SI layer ------------------------------------------------------------------------
 
@@ -355,13 +370,15 @@ class Plant:
 
     def step(self, dt: float) -> None:
         """Advance the plant by one communication step ``dt`` [s] and read its outputs."""
-        c = self._c
+        c = self._cp
         if self._in_dirty:
-            status = self._set_real(c, self._in_vr, 13, self._in_buf)
+            status = self._set_real(c, self._in_vr, self._n_in_c, self._in_buf)
             if status > fmi2.fmi2Warning:
                 raise self._fail("fmi2SetReal", status)
             self._in_dirty = False
-        status = self._do_step(c, self._time, dt, 1)
+        self._t_c.value = self._time
+        self._dt_c.value = dt
+        status = self._do_step(c, self._t_c, self._dt_c, 1)
         if status > fmi2.fmi2Warning:
             raise self._fail("fmi2DoStep", status)
         self._time += dt

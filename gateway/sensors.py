@@ -111,6 +111,9 @@ _RATE = (_I["p"], _I["q"], _I["r"])
 _QUAT = (_I["qw"], _I["qx"], _I["qy"], _I["qz"])
 _POS = (_I["x"], _I["y"], _I["z"])
 _VEL = (_I["vx"], _I["vy"], _I["vz"])
+_AX, _AY, _AZ = _ACC
+_P, _Q, _R = _RATE
+_QW, _QX, _QY, _QZ = _QUAT
 
 
 class SensorModel:
@@ -135,13 +138,14 @@ class SensorModel:
         self._gps = _Schedule(config.gps_rate)
         self._last = [0.0] * 13  # accel 3, gyro 3, mag 3, abs p, diff p, p alt, temperature
 
-    def sensor_values(self, time_usec: int, out: np.ndarray, wind: Vec3 = (0.0, 0.0, 0.0)) -> tuple[list[float], int]:
+    def sensor_values(self, time_usec: int, out: list[float] | np.ndarray, wind: Vec3 = (0.0, 0.0, 0.0)) -> tuple[list[float], int]:
         """HIL_SENSOR content in SI for the step stamped ``time_usec`` [µs].
 
         Parameters
         ----------
-        out : ndarray
-            Plant outputs in :data:`quadcosim.gateway.plant.OUTPUT_NAMES` order.
+        out : list of float or ndarray
+            Plant outputs in :data:`quadcosim.gateway.plant.OUTPUT_NAMES` order (a list of
+            Python floats is used as it is; any other sequence is converted to one).
         wind : (3,)
             Wind velocity NED [m/s] now (for the differential pressure).
 
@@ -157,12 +161,17 @@ class SensorModel:
         v = self._last
         fields = 0
         noise = cfg.noise
+        if type(out) is not list:
+            out = [float(x) for x in out]  # the gateway passes a list of floats already
         if self._imu.due(time_usec):
             fields |= hil.FIELDS_ACCEL | hil.FIELDS_GYRO
             ab, gb = cfg.accel_bias, cfg.gyro_bias
-            for k in range(3):
-                v[k] = float(out[_ACC[k]]) + ab[k]
-                v[3 + k] = float(out[_RATE[k]]) + gb[k]
+            v[0] = out[_AX] + ab[0]
+            v[1] = out[_AY] + ab[1]
+            v[2] = out[_AZ] + ab[2]
+            v[3] = out[_P] + gb[0]
+            v[4] = out[_Q] + gb[1]
+            v[5] = out[_R] + gb[2]
             if noise:
                 n = self.rng.standard_normal(6)
                 for k in range(3):
@@ -171,7 +180,7 @@ class SensorModel:
         if self._mag.due(time_usec):
             fields |= hil.FIELDS_MAG
             bn, be, bd = cfg.mag_field
-            qw, qx, qy, qz = (float(out[i]) for i in _QUAT)
+            qw, qx, qy, qz = out[_QW], out[_QX], out[_QY], out[_QZ]
             # B_body = Rᵀ·B_ned, R the body→NED rotation of q (rows of Rᵀ are R's columns).
             v[6] = (1 - 2 * (qy * qy + qz * qz)) * bn + 2 * (qx * qy + qw * qz) * be + 2 * (qx * qz - qw * qy) * bd
             v[7] = 2 * (qx * qy - qw * qz) * bn + (1 - 2 * (qx * qx + qz * qz)) * be + 2 * (qy * qz + qw * qx) * bd
@@ -185,17 +194,17 @@ class SensorModel:
                     v[6 + k] += cfg.mag_std * n[k]
         if self._baro.due(time_usec):
             fields |= hil.FIELDS_BARO | hil.FIELDS_DIFF_PRESSURE
-            alt = self.home.alt - float(out[_POS[2]])
+            alt = self.home.alt - out[_POS[2]]
             p = isa_pressure(alt) + cfg.baro_bias
             if noise:
                 p += cfg.baro_std * float(self.rng.standard_normal())
             v[9] = p
             v[11] = pressure_altitude(p)
             v[12] = isa_temperature(alt)
-            qw, qx, qy, qz = (float(out[i]) for i in _QUAT)
-            ax = float(out[_VEL[0]]) - wind[0]
-            ay = float(out[_VEL[1]]) - wind[1]
-            az = float(out[_VEL[2]]) - wind[2]
+            qw, qx, qy, qz = out[_QW], out[_QX], out[_QY], out[_QZ]
+            ax = out[_VEL[0]] - wind[0]
+            ay = out[_VEL[1]] - wind[1]
+            az = out[_VEL[2]] - wind[2]
             # forward body component of the airspeed: first column of R dotted with v_air
             u = (1 - 2 * (qy * qy + qz * qz)) * ax + 2 * (qx * qy + qw * qz) * ay + 2 * (qx * qz - qw * qy) * az
             v[10] = 0.5 * isa_density(alt) * u * u if u > 0.0 else 0.0

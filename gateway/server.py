@@ -76,10 +76,13 @@ class AutopilotTimeout(GatewayError):
 class _Link:
     """One vehicle's socket state."""
 
-    __slots__ = ("sim", "listener", "client", "outbox", "last_send", "last_progress", "connected_once", "done", "sent_step", "dropped_sends")
+    __slots__ = ("sim", "listener", "client", "outbox", "last_send", "last_progress", "connected_once", "done", "sent_step",
+                 "dropped_sends", "end_step")  # fmt: skip
 
-    def __init__(self, sim: VehicleSim, listener: socket.socket) -> None:
+    def __init__(self, sim: VehicleSim, listener: socket.socket, end_time: float | None) -> None:
         self.sim = sim
+        #: first step index at the end time (None: no end), see end_step
+        self.end_step = end_step(end_time, sim.dt, sim.dt_usec)
         self.listener = listener
         self.client: socket.socket | None = None
         self.outbox = b""
@@ -89,6 +92,27 @@ class _Link:
         self.done = False
         self.sent_step = -1
         self.dropped_sends = 0
+
+
+def end_step(end_time: float | None, dt: float, dt_usec: int) -> int | None:
+    """The first step index ``k`` whose time reaches ``end_time`` [s] to within half a step
+    ``dt`` [s] (= ``dt_usec`` [µs]); None when there is no end time.
+
+    The time of step ``k`` is computed as :attr:`VehicleSim.t` computes it, so the run ends at
+    the same step as comparing times after every step would (``t`` grows with ``k``)."""
+    if end_time is None:
+        return None
+    limit = end_time - 0.5 * dt
+
+    def reached(k: int) -> bool:
+        return k * dt_usec * 1e-6 >= limit  # VehicleSim.t of step k
+
+    k = max(0, int(limit / dt) - 2)
+    while not reached(k):
+        k += 1
+    while k > 0 and reached(k - 1):
+        k -= 1
+    return k
 
 
 def _listen(host: str, port: int) -> socket.socket:
@@ -121,6 +145,7 @@ class _Server:
         self.links: list[_Link] = []
         self.poller = waiting.make_poller()
         self.fds: dict[int, tuple[str, _Link | None]] = {}
+        self._clients: dict[int, _Link] = {}  # the "client" entries of fds, by descriptor
         self.started = time.monotonic()
         self.control = RealTimeControl(config.speed)
         self.on_control = on_control
@@ -137,7 +162,7 @@ class _Server:
                 except BaseException:
                     sim.close()
                     raise
-                link = _Link(sim, listener)
+                link = _Link(sim, listener, config.end_time)
                 self.links.append(link)
                 self._register(listener, "listen", link, select.POLLIN)
         except BaseException:
@@ -148,6 +173,8 @@ class _Server:
 
     def _register(self, sock: socket.socket, kind: str, link: _Link, mask: int) -> None:
         self.fds[sock.fileno()] = (kind, link)
+        if kind == "client":
+            self._clients[sock.fileno()] = link
         self.poller.register(sock.fileno(), mask)
 
     def _drop_client(self, link: _Link, why: str) -> None:
@@ -156,6 +183,7 @@ class _Server:
             return
         fd = sock.fileno()
         self.fds.pop(fd, None)
+        self._clients.pop(fd, None)
         try:
             self.poller.unregister(fd)
         except (KeyError, ValueError):
@@ -188,7 +216,9 @@ class _Server:
         if self.config.mode == "lockstep":
             self._send_current(link)
 
-    def _send(self, link: _Link, data: bytes) -> None:
+    def _send(self, link: _Link, data: bytes, now: float | None = None) -> None:
+        """Send ``data`` to the autopilot (or queue what the socket does not take); ``now`` is
+        the monotonic time [s] of the event that sent it (read here when not given)."""
         sock = link.client
         if sock is None:
             return
@@ -208,7 +238,7 @@ class _Server:
         if n < len(data):
             link.outbox = data[n:]
             self.poller.modify(sock.fileno(), select.POLLIN | select.POLLOUT)
-        link.last_send = time.monotonic()
+        link.last_send = time.monotonic() if now is None else now
 
     def _flush(self, link: _Link) -> None:
         sock = link.client
@@ -313,31 +343,37 @@ class _Server:
 
     # -- lockstep ------------------------------------------------------------------------------
 
-    def _end_reached(self, sim: VehicleSim) -> bool:
-        end = self.config.end_time
-        return end is not None and sim.t >= end - 0.5 * sim.dt
+    @staticmethod
+    def _end_reached(link: _Link) -> bool:
+        """True once the vehicle has reached the end time (nothing more is flown)."""
+        return link.end_step is not None and link.sim.step_index >= link.end_step
 
     def run_lockstep(self) -> None:
         cfg = self.config
         links = self.links
         for link in links:
-            link.done = self._end_reached(link.sim)
+            link.done = self._end_reached(link)
         running = sum(not link.done for link in links)
         # Re-sends and time-outs are checked every `period` of wall time, not after every event:
         # with many vehicles a pass over all links per answer would cost more than the answers.
         period = min(cfg.resend_after / 4.0, _CHECK_PERIOD)
         next_check = 0.0
+        clients = self._clients
+        clock = time.monotonic
         while running and not self.stop.is_set():
-            now = time.monotonic()
+            now = clock()
             if now >= next_check:
                 self._lockstep_timeouts()
                 next_check = now + period
             events = waiting.poll(self.poller, (next_check - now) * 1000.0, cfg.spin_wait)
             for fd, event in events:
-                link = self._readable_client(fd, event)
+                # The usual event, an autopilot's bytes and nothing else, goes straight to _read.
+                link = clients.get(fd) if event == select.POLLIN else None
                 if link is None:
-                    continue
-                now = time.monotonic()
+                    link = self._readable_client(fd, event)
+                    if link is None:
+                        continue
+                now = clock()
                 if not self._read(link, now) or link.done:
                     continue
                 sim = link.sim
@@ -345,8 +381,9 @@ class _Server:
                     sim.step()
                     link.last_progress = now
                     link.sent_step = sim.step_index
-                    self._send(link, sim.sensor_frames())
-                    if self._end_reached(sim):
+                    self._send(link, sim.sensor_frames(), now)
+                    end = link.end_step
+                    if end is not None and sim.step_index >= end:  # _end_reached(link)
                         link.done = True
                         running -= 1
 
@@ -439,7 +476,7 @@ class _Server:
                     sim.cut_motors()
                 sim.step()
                 self._send(link, sim.sensor_frames())
-                if self._end_reached(sim):
+                if self._end_reached(link):
                     link.done = True
             k += 1
             behind = now - (anchor + (k - anchor_k) * period)

@@ -35,7 +35,7 @@ from .plant import OUTPUT_NAMES, Plant
 from .sensors import SensorModel
 
 from .tlog import TlogWriter
-from .wire import FrameEncoder, single_actuator_frame
+from .wire import ActuatorReader, FrameEncoder, single_actuator_frame
 
 log = logging.getLogger(__name__)
 
@@ -112,9 +112,12 @@ class VehicleSim:
         self.wind = WindModel(vehicle.wind, self.dt, np.random.default_rng(seeds[1]))
         self.disturbances = DisturbanceSchedule(vehicle.disturbances)
         self.plant.set_wind(self.wind.value)
+        self._constant_wind = self.wind.value if self.wind.constant else None  # NED [m/s]
+        self._has_disturbances = self.disturbances.active_any
 
         self.encoder = hil.Encoder(vehicle.sysid, hil.SIMULATOR_COMPONENT_ID)
         self._wire = FrameEncoder(self.encoder, self.home)
+        self._reader = ActuatorReader(vehicle.sysid)
         self.parser = hil.FrameParser(
             accept_sysid=vehicle.sysid, accept_msgids=(hil.MSG_HIL_ACTUATOR_CONTROLS, hil.MSG_HEARTBEAT)
         )
@@ -162,19 +165,23 @@ class VehicleSim:
 
         Returns them concatenated (one ``send``); each is also written to the tlog.
         """
-        t_us = self.time_usec
+        k = self.step_index
+        t_us = k * self.dt_usec
         out = self.plant.outputs_view().tolist()  # Python floats: cheaper arithmetic than NumPy scalars
-        fast = self._wire
-        values, fields = self.sensors.sensor_values(t_us, out, self.wind.value)
-        frames = [fast.sensor(t_us, values, fields)]
-        if self.step_index % self._state_every == 0:
-            frames.append(fast.state(t_us, out))
-        gps = self.sensors.gps(t_us, out)
+        wire = self._wire
+        sensors = self.sensors
+        wind = self._constant_wind if self._constant_wind is not None else self.wind.value
+        values, fields = sensors.sensor_values(t_us, out, wind)
+        if k % self._state_every == 0:
+            frames = [wire.sensor(t_us, values, fields), wire.state(t_us, out)]
+        else:
+            frames = [wire.sensor(t_us, values, fields)]
+        gps = sensors.gps(t_us, out)
         if gps is not None:
             frames.append(hil.encode_hil_gps(self.encoder, gps))
-        k = t_us // self._hb_schedule
-        if k != self._hb_last:
-            self._hb_last = k
+        hb = t_us // self._hb_schedule
+        if hb != self._hb_last:
+            self._hb_last = hb
             frames.append(hil.encode_heartbeat(self.encoder, hil.SIMULATOR_HEARTBEAT))
         if self.tlog is not None:
             self.tlog.write_many(t_us, frames)
@@ -198,11 +205,46 @@ class VehicleSim:
         In lockstep, an answer to the current sensor frame sets :attr:`answered`; in real time
         every valid answer replaces the command. ``now`` is the wall-clock time (monotonic [s]).
         """
-        self.counters["bytes_in"] += len(data)
+        c = self.counters
+        c["bytes_in"] += len(data)
+        if self.parser.buffered:
+            self._receive_general(data, now)
+            return
+        quad = self._reader.quad(data)
+        if quad is None:
+            self._receive_general(data, now)
+            return
+        # Exactly one full, valid answer: the parser would have counted it and handed it on.
+        self.parser.counters.frames += 1
+        k = self.step_index
+        if self.tlog is not None:
+            self.tlog.write(k * self.dt_usec, data)
+        t_us, u0, u1, u2, u3, mode = quad
+        if (
+            mode & hil.MODE_FLAG_SAFETY_ARMED
+            and 0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0  # NaN fails too
+            and not (self.lockstep and (t_us != k * self.dt_usec or self.answered))
+        ):  # fmt: skip
+            # The usual answer: armed, in range, current. What _on_actuator would do, inline.
+            c["actuator_received"] += 1
+            c["actuator_accepted"] += 1
+            good = self._good_controls
+            good[0], good[1], good[2], good[3] = u0, u1, u2, u3
+            w = self.omega_max
+            self.command = [u0 * w, u1 * w, u2 * w, u3 * w]
+            self.answered = True
+            self.last_command_wall = time.monotonic() if now is None else now
+            if self.motors_cut:
+                self._motors_resumed()
+            return
+        self._on_actuator(hil.decode_hil_actuator_controls(data[10:-2]), now)
+
+    def _receive_general(self, data: bytes, now: float | None) -> None:
+        """Every other chunk: one answer not of full length, several frames, garbage, heartbeats."""
         parser = self.parser
         if not parser.buffered:
             payload = single_actuator_frame(data, self.sysid)
-            if payload is not None:  # the usual case: exactly one answer; same counts as the parser's
+            if payload is not None:  # exactly one answer; same counts as the parser's
                 parser.counters.frames += 1
                 if self.tlog is not None:
                     self.tlog.write(self.time_usec, data)
@@ -236,8 +278,11 @@ class VehicleSim:
         self.answered = True
         self.last_command_wall = time.monotonic() if now is None else now
         if self.motors_cut:
-            self.motors_cut = False
-            log.warning("%s: actuator controls again at t = %.3f s: motors resumed", self.label, self.t)
+            self._motors_resumed()
+
+    def _motors_resumed(self) -> None:
+        self.motors_cut = False
+        log.warning("%s: actuator controls again at t = %.3f s: motors resumed", self.label, self.t)
 
     def _set_controls(self, msg: hil.ActuatorControls) -> None:
         good = self._good_controls
@@ -280,19 +325,22 @@ class VehicleSim:
     def step(self) -> None:
         """Apply the command, disturbances and wind over [t, t + dt), step the plant, log telemetry."""
         plant = self.plant
-        t = self.t
-        if self._csv is not None and self.step_index % self._csv_every == 0:
-            self._write_row(t)
-        plant.set_rotor_commands(self.command)
-        self._last_applied = self.command
-        if self.disturbances.active_any:
-            force, torque = self.disturbances.over_step(t, self.dt)
+        k = self.step_index
+        if self._csv is not None and k % self._csv_every == 0:
+            self._write_row(k * self.dt_usec * 1e-6)  # self.t
+        command = self.command
+        plant.set_rotor_commands(command)
+        self._last_applied = command
+        if self._has_disturbances:
+            force, torque = self.disturbances.over_step(self.t, self.dt)
             plant.set_disturbance(force, torque)
-        if not self.wind.constant:
+        if self._constant_wind is None:  # gusts: the wind of this step, then the next one drawn
             plant.set_wind(self.wind.value)
-        plant.step(self.dt)
-        self.wind.advance()
-        self.step_index += 1
+            plant.step(self.dt)
+            self.wind.advance()
+        else:  # wind.advance() changes nothing
+            plant.step(self.dt)
+        self.step_index = k + 1
         self.counters["steps"] += 1
         self.answered = False
 

@@ -10,7 +10,11 @@ These are fast paths of :mod:`quadcosim.hil` for the two things the gateway does
 * :func:`single_actuator_frame` recognises a received chunk that is exactly one valid
   ``HIL_ACTUATOR_CONTROLS`` frame from the expected system (what a lockstep autopilot sends
   each step), so it skips the general resynchronising parser; anything else returns None and
-  goes through :class:`quadcosim.hil.FrameParser`.
+  goes through :class:`quadcosim.hil.FrameParser`;
+* :class:`ActuatorReader` is the same check narrowed to the frame every armed autopilot sends
+  (full length: ``mode`` is its last byte and is never zero with ``HIL_ENABLED`` set), and
+  gives just the fields a quadrotor uses (time, the four rotor controls, mode) without
+  building the payload or an :class:`quadcosim.hil.ActuatorControls`.
 
 Units: SI in, MAVLink units only in the bytes (see :mod:`quadcosim.hil`). The tests check both
 against :mod:`quadcosim.hil` (which is checked against pymavlink) over random and edge values.
@@ -30,11 +34,10 @@ from quadcosim.geo import Home
 from .plant import OUTPUT_INDEX
 
 _I = OUTPUT_INDEX
-# The plant's output order is fixed by its contract; unpacking by position needs these.
-_IDX = (
-    _I["qw"], _I["qx"], _I["qy"], _I["qz"], _I["p"], _I["q"], _I["r"],
-    _I["x"], _I["y"], _I["z"], _I["vx"], _I["vy"], _I["vz"], _I["acc_x"], _I["acc_y"], _I["acc_z"],
-)  # fmt: skip
+#: The first 19 plant outputs, in the order FrameEncoder.state unpacks them.
+_OUT_HEAD = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r", "qw", "qx", "qy", "qz", "acc_x", "acc_y", "acc_z")
+if tuple(sorted(_I, key=_I.get))[:19] != _OUT_HEAD:
+    raise ImportError(f"plant outputs are not in the order FrameEncoder.state expects: {_OUT_HEAD}")
 
 _REVERSE = hil.BIT_REVERSE
 _HEADER = struct.Struct("<BBBBBBHB")  # header after the start byte: len, incompat, compat, seq, sys, comp, msgid
@@ -59,6 +62,7 @@ _clamp_int = hil.clamp_int
 
 
 _I32_LO, _I32_HI = -(2**31), 2**31 - 1
+_MG_PER_MS2 = 1000.0 / hil.GRAVITY  # mG per m/s² (HIL_STATE_QUATERNION accelerations)
 
 
 class FrameEncoder:
@@ -103,22 +107,32 @@ class FrameEncoder:
 
     def state(self, time_usec: int, out: Sequence[float]) -> bytes:
         """``HIL_STATE_QUATERNION`` (ground truth, airspeeds 0) from the plant's output list (SI)."""
-        i = _IDX
-        x, y, z = out[i[7]], out[i[8]], out[i[9]]
+        # one unpacking instead of sixteen look-ups (the order is checked at import, see _OUT_HEAD)
+        x, y, z, vn, ve, vd, _phi, _theta, _psi, p, q, r, qw, qx, qy, qz, ax, ay, az = out[:19]
         # quadcosim.geo.ned_to_geodetic, expression for expression (same bytes)
         lon = self.home_lon + math.degrees(y / self.re)
         if not -180.0 <= lon < 180.0:
             lon = (lon + 180.0) % 360.0 - 180.0
         lat = self.home_lat + math.degrees(x / self.rn)
         alt = self.home_alt - z
-        k = 1000.0 / hil.GRAVITY
+        k = _MG_PER_MS2
         ci = _clamp_int
+        # clamp_int(v, lo, hi) is round(v) when lo < v < hi (always, in flight): the call is
+        # made only for the rest (out of range, NaN), so the bytes are clamp_int's.
+        a, b, c = lat * 1e7, lon * 1e7, alt * 1e3
+        lat_i = round(a) if _I32_LO < a < _I32_HI else ci(a, _I32_LO, _I32_HI)
+        lon_i = round(b) if _I32_LO < b < _I32_HI else ci(b, _I32_LO, _I32_HI)
+        alt_i = round(c) if _I32_LO < c < _I32_HI else ci(c, _I32_LO, _I32_HI)
+        a, b, c = vn * 100.0, ve * 100.0, vd * 100.0
+        vn_i = round(a) if -32768 < a < 32767 else ci(a, -32768, 32767)
+        ve_i = round(b) if -32768 < b < 32767 else ci(b, -32768, 32767)
+        vd_i = round(c) if -32768 < c < 32767 else ci(c, -32768, 32767)
+        a, b, c = ax * k, ay * k, az * k
+        ax_i = round(a) if -32768 < a < 32767 else ci(a, -32768, 32767)
+        ay_i = round(b) if -32768 < b < 32767 else ci(b, -32768, 32767)
+        az_i = round(c) if -32768 < c < 32767 else ci(c, -32768, 32767)
         payload = _STATE.pack(
-            time_usec, out[i[0]], out[i[1]], out[i[2]], out[i[3]], out[i[4]], out[i[5]], out[i[6]],
-            ci(lat * 1e7, _I32_LO, _I32_HI), ci(lon * 1e7, _I32_LO, _I32_HI), ci(alt * 1e3, _I32_LO, _I32_HI),
-            ci(out[i[10]] * 100.0, -32768, 32767), ci(out[i[11]] * 100.0, -32768, 32767),
-            ci(out[i[12]] * 100.0, -32768, 32767), 0, 0,
-            ci(out[i[13]] * k, -32768, 32767), ci(out[i[14]] * k, -32768, 32767), ci(out[i[15]] * k, -32768, 32767),
+            time_usec, qw, qx, qy, qz, p, q, r, lat_i, lon_i, alt_i, vn_i, ve_i, vd_i, 0, 0, ax_i, ay_i, az_i,
         )  # fmt: skip
         return self._frame(hil.MSG_HIL_STATE_QUATERNION, _EXTRA_STATE, payload)
 
@@ -133,3 +147,47 @@ def single_actuator_frame(data: bytes, sysid: int) -> bytes | None:
     ``HIL_ACTUATOR_CONTROLS`` frame from system ``sysid``; otherwise None (use the parser)."""
     frames = hil.whole_frames(data, _actuator_path(sysid))
     return frames[0][1] if frames is not None and len(frames) == 1 else None
+
+
+_ACTUATOR_LAYOUT = hil.LAYOUTS[hil.MSG_HIL_ACTUATOR_CONTROLS]
+#: A full-length HIL_ACTUATOR_CONTROLS frame [bytes]: 10 header + payload + 2 CRC.
+_ACTUATOR_FRAME_LEN = 10 + _ACTUATOR_LAYOUT.size + 2
+#: start byte, payload length, incompat flags 0 (unsigned) of such a frame
+_ACTUATOR_START = bytes((0xFD, _ACTUATOR_LAYOUT.size, 0))
+_ACTUATOR_MSGID = hil.MSG_HIL_ACTUATOR_CONTROLS.to_bytes(3, "little")
+#: time_usec, controls[0..3], mode of the payload (flags and controls[4..15] skipped)
+_ACTUATOR_QUAD = struct.Struct("<Q8x4f48xB")
+assert _ACTUATOR_QUAD.size == _ACTUATOR_LAYOUT.size
+
+
+class ActuatorReader:
+    """Reads the usual answer of one system: a full-length ``HIL_ACTUATOR_CONTROLS`` frame.
+
+    Parameters
+    ----------
+    sysid : int
+        The vehicle's system id (the autopilot answers as that system).
+    """
+
+    __slots__ = ("sysid", "extra")
+
+    def __init__(self, sysid: int) -> None:
+        self.sysid = sysid
+        self.extra = _actuator_path(sysid).messages[hil.MSG_HIL_ACTUATOR_CONTROLS][0]
+
+    def quad(self, data: bytes) -> tuple[int, float, float, float, float, int] | None:
+        """``(time_usec [µs], control 0..3 [-], mode)`` if ``data`` is exactly one valid,
+        unsigned, full-length ``HIL_ACTUATOR_CONTROLS`` frame from this system; else None.
+
+        Accepts a subset of what :func:`single_actuator_frame` accepts (same checks, plus the
+        full length), so None only means "take the general path"."""
+        if (
+            len(data) == _ACTUATOR_FRAME_LEN
+            and data[:3] == _ACTUATOR_START
+            and data[5] == self.sysid
+            and data[7:10] == _ACTUATOR_MSGID
+        ):
+            crc = binascii.crc_hqx(data[1:-2].translate(_REVERSE) + self.extra, 0xFFFF)
+            if _CRC_BYTES[2 * crc : 2 * crc + 2] == data[-2:]:
+                return _ACTUATOR_QUAD.unpack_from(data, 10)
+        return None
