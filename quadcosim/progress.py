@@ -1,5 +1,8 @@
 """A one-line progress bar on stderr: simulated time, speed as a multiple of real time, ETA.
 
+The speed is the flight's, as ``timing.json`` gives it: measured from the first update that
+shows simulated time passing, so the processes' start-up does not count.
+
 No dependency: on a terminal the line is redrawn in place (``\\r``); on anything else a plain
 line is written at most every ``plain_every`` wall seconds, so logs stay short.
 """
@@ -39,12 +42,16 @@ class ProgressBar:
         self._last_plain = -1e9
         self._shown = False
         self.note = ""
+        #: (simulated [s], wall [s] since t0) of the first update with simulated time passing
+        self._origin: tuple[float, float] | None = None
 
-    def line(self, t_sim: float, wall: float) -> str:
-        """The text of the bar at simulated time ``t_sim`` [s] after ``wall`` seconds."""
+    def line(self, t_sim: float, wall: float, speed: float | None = None) -> str:
+        """The text of the bar at simulated time ``t_sim`` [s] after ``wall`` seconds (speed
+        ``t_sim / wall`` unless given)."""
         frac = min(max(t_sim / self.total, 0.0), 1.0)
         n = int(round(frac * self.width))
-        speed = t_sim / wall if wall > 0 else 0.0
+        if speed is None:
+            speed = t_sim / wall if wall > 0 else 0.0
         eta = (self.total - t_sim) / speed if speed > 0 else float("nan")
         eta_txt = f"{eta:5.0f} s" if eta == eta else "    ? s"
         bar = "#" * n + "." * (self.width - n)
@@ -52,20 +59,30 @@ class ProgressBar:
         tail = f"  {self.note}" if self.note else ""
         return f"{head}[{bar}] {t_sim:7.2f}/{self.total:.2f} s sim  x{speed:6.1f} real time  ETA {eta_txt}{tail}"
 
+    def _speed(self, t_sim: float, wall: float) -> float:
+        if self._origin is None:
+            if t_sim <= 0.0:
+                return 0.0
+            self._origin = (t_sim, wall)
+        t0, w0 = self._origin
+        return (t_sim - t0) / (wall - w0) if wall > w0 and t_sim > t0 else 0.0
+
     def update(self, t_sim: float) -> None:
         """Redraw for simulated time ``t_sim`` [s]."""
         wall = time.monotonic() - self.t0
+        speed = self._speed(t_sim, wall)
         if self.tty:
-            self.stream.write("\r" + self.line(t_sim, wall) + "\x1b[K")
+            self.stream.write("\r" + self.line(t_sim, wall, speed) + "\x1b[K")
             self.stream.flush()
             self._shown = True
         elif wall - self._last_plain >= self.plain_every:
             self._last_plain = wall
-            self.stream.write(self.line(t_sim, wall) + "\n")
+            self.stream.write(self.line(t_sim, wall, speed) + "\n")
             self.stream.flush()
 
     def finish(self, t_sim: float) -> None:
         """Draw the final state and end the line."""
         wall = time.monotonic() - self.t0
-        self.stream.write(("\r" if self.tty else "") + self.line(t_sim, wall) + ("\x1b[K" if self.tty else "") + "\n")
+        line = self.line(t_sim, wall, self._speed(t_sim, wall))
+        self.stream.write(("\r" if self.tty else "") + line + ("\x1b[K" if self.tty else "") + "\n")
         self.stream.flush()

@@ -61,3 +61,18 @@ def test_progress_line():
     assert line.startswith("s1 [#####.....]")
     assert "30.00/60.00 s sim" in line and "x  15.0 real time" in line and "ETA     2 s" in line
     assert "ETA     ? s" in bar.line(0.0, 0.0)  # no speed yet, no estimate
+
+
+def test_progress_speed_is_the_flights_not_the_start_ups():
+    import time
+
+    out = io.StringIO()
+    bar = ProgressBar(60.0, stream=out, width=10, plain_every=0.0)
+    bar.t0 -= 10.0  # ten seconds of start-up went by with no simulated time
+    bar.update(0.0)
+    bar.update(5.0)  # the flight is under way: the speed is measured from here
+    time.sleep(0.2)
+    bar.finish(10.0)
+    speed = float(out.getvalue().splitlines()[-1].split(" x")[1].split()[0])
+    # 5 s simulated in about 0.2 s: ~x25; counting the start-up would give 10 / 10.2 ~ x1
+    assert speed > 5.0
