@@ -8,7 +8,9 @@ Layout (the project's DESIGN conventions)::
         telemetry/units.json           unit of every telemetry column
         mavlink/<sysid>_<name>.tlog    MAVLink log per vehicle
         raw/<sysid>_<name>.plant.csv   what the gateway wrote (input of the merge)
-        raw/<sysid>_<name>.control.csv what the controller process wrote (input of the merge)
+        raw/<sysid>_<name>.control.csv what the controller process wrote (input of the merge);
+                                       while a run flies both are binary spools (*.csv.spool,
+                                       see quadcosim.spool), written as CSV when it ends
         metrics.json                   see :mod:`quadcosim.metrics`
         figures/*.png                  see :mod:`quadcosim.figures`
         report.md                      see :mod:`quadcosim.report`
