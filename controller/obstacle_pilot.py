@@ -219,6 +219,7 @@ def fly_obstacles(scenario, cfg) -> int:
     socks = []
     encoders = []
     steps = 0
+    fleet = None
     try:
         for k, ob in enumerate(obs):
             i = n_team + k
@@ -261,6 +262,8 @@ def fly_obstacles(scenario, cfg) -> int:
             if all(c.time_usec >= end_usec for c in clients):
                 break
     finally:
+        if fleet is not None:
+            fleet.close()
         for c in clients:
             c.close()
         for s in socks:

@@ -299,6 +299,7 @@ class FleetLink:
     def close(self) -> None:
         for c in self.clients:
             c.close()
+        waiting.close_poller(self.poller)
 
 
 # -- status file ------------------------------------------------------------------------------
@@ -673,6 +674,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             timing.receive = fleet.receive_time
         for lg in logs:
             lg.close()
+        if fleet is not None:
+            fleet.close()
         for c in clients:
             c.close()
         if traffic is not None:

@@ -513,6 +513,7 @@ class _Server:
         for link in self.links:
             link.listener.close()
             link.sim.close()
+        waiting.close_poller(self.poller)
 
     def _close_clients(self) -> None:
         """Close every autopilot connection gracefully.

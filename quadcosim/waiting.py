@@ -74,6 +74,13 @@ def make_poller() -> EpollPoller | select.poll:
     return EpollPoller() if hasattr(select, "epoll") else select.poll()
 
 
+def close_poller(poller: EpollPoller | select.poll) -> None:
+    """Release a poller's descriptor (epoll holds one; ``select.poll`` none)."""
+    close = getattr(poller, "close", None)
+    if close is not None:
+        close()
+
+
 def poll(poller: EpollPoller | select.poll, timeout_ms: float, spin: float = DEFAULT_SPIN) -> list[tuple[int, int]]:
     """``poller.poll(timeout_ms)``, but first up to ``spin`` seconds of non-blocking polls."""
     events = poller.poll(0)
