@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from quadcosim.controller import anfis as A
-from quadcosim.controller.anfis_controller import AnfisAttitudeController
-from quadcosim.controller.types import AttitudeReference, VehicleState
+from quadcosim.controller.laws import anfis as A
+from quadcosim.controller.laws.anfis_controller import AnfisAttitudeController
+from quadcosim.controller.laws.types import AttitudeReference, VehicleState
 
 
 def _best(fn, repeats: int) -> float:
@@ -77,7 +77,7 @@ def teacher_roll_data():
     """Roll-channel (e, ė, U2) of the backstepping teacher over the shipped operating points."""
     from pathlib import Path
 
-    from quadcosim.controller import training
+    from quadcosim.training import train as training
 
     path = Path(__file__).resolve().parents[1] / "scenarios" / "training" / "default.toml"
     settings, points, _ = training.load_points(path)

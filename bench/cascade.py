@@ -40,7 +40,7 @@ def _best(fn, calls: int, repeats: int) -> float:
 
 
 def _state_and_ref():
-    from quadcosim.controller.types import PositionReference, VehicleState
+    from quadcosim.controller.laws.types import PositionReference, VehicleState
 
     state = VehicleState(
         12.3,
@@ -58,11 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--calls", type=int, default=20_000, help="calls per repeat (default 20000)")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
-    from quadcosim import hil
-    from quadcosim.controller.autopilot import HilClient, controls_from_omega, state_from_payload
-    from quadcosim.controller.team import build_cascade
-    from quadcosim.controller.telemetry_log import ControlLog
-    from quadcosim.geo import Home
+    from quadcosim.core.link import hil
+    from quadcosim.controller.autopilot.hil_client import HilClient, controls_from_omega, state_from_payload
+    from quadcosim.controller.autopilot.cascades import build_cascade
+    from quadcosim.controller.autopilot.control_log import ControlLog
+    from quadcosim.core.geo import Home
 
     n, r = args.calls, args.repeats
     state, ref = _state_and_ref()

@@ -30,10 +30,12 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from quadcosim import hil, waiting
+from quadcosim.core.link import hil
+
+from quadcosim.core import waiting
 from quadcosim.fmu.build import ensure_fmu
 from quadcosim.gateway.config import config_from_mapping
-from quadcosim.ports import free_offset
+from quadcosim.core.ports import free_offset
 
 
 def _pong(port: int, n: int) -> None:
@@ -312,8 +314,8 @@ def team_wait(fmu, steps: int, telemetry: bool, compute_us: float) -> tuple[floa
     [µs] and the gateway process's CPU time (user + system) per team step [µs]."""
     import tempfile
 
-    from quadcosim.runner import gateway_configs
-    from quadcosim.scenario import load_scenario
+    from quadcosim.run.runner import gateway_configs
+    from quadcosim.core.schema.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper_scenario1.toml")
     offset = free_offset(len(sc.vehicles))

@@ -35,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from quadcosim import hil
+from quadcosim.core.link import hil
 from quadcosim.fmu.build import ensure_fmu
 from quadcosim.gateway.config import config_from_mapping
 from quadcosim.gateway.vehicle import VehicleSim
@@ -113,7 +113,7 @@ def _serve(cfg, fmu: Path) -> None:  # noqa: ANN001
 
 def run_tcp(fmu: Path, n_vehicles: int, steps: int, out: Path, spin_wait: float = 0.0) -> tuple[float, float, float]:
     """Gateway CPU per vehicle-step [µs] (user, system) and team steps/s of one lockstep run over loopback TCP."""
-    from quadcosim.ports import free_offset
+    from quadcosim.core.ports import free_offset
 
     offset = free_offset(n_vehicles)
     vehicles = [{"instance": i, "initial": {"position": [0.0, 3.0 * i, -5.0]},

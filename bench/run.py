@@ -37,7 +37,7 @@ REPEATS = 3
 
 
 def _team_scenario(n: int, duration: float):
-    from quadcosim.scenario import default_triangle_offsets, load_scenario, parse_scenario, scenario_to_dict
+    from quadcosim.core.schema.scenario import default_triangle_offsets, load_scenario, parse_scenario, scenario_to_dict
 
     base = load_scenario(ROOT / "scenarios" / "paper_scenario1.toml")
     data = scenario_to_dict(base)
@@ -52,7 +52,7 @@ def _team_scenario(n: int, duration: float):
 
 
 def _fly(sc, out: Path, **kwargs) -> dict:
-    from quadcosim.runner import run_scenario
+    from quadcosim.run.runner import run_scenario
 
     t0 = time.monotonic()
     r = run_scenario(sc, out, progress=False, write_results=False, **kwargs)
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short flights, teams up to 30")
     args = ap.parse_args(argv)
-    from quadcosim.scenario import load_scenario, replace_in
+    from quadcosim.core.schema.scenario import load_scenario, replace_in
 
     tmp = Path(tempfile.mkdtemp(prefix="quadcosim-bench-"))
     print(f"# bench/run.py — {time.strftime('%Y-%m-%d %H:%M')} — machine: {sys.platform}, "

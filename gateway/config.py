@@ -24,7 +24,7 @@ Schema (units beside every value; all keys optional unless marked)
     end_time = 60.0            # s sim time: stop there (absent = run until stopped)
     heartbeat_rate = 1.0       # Hz sim time
     state_every = 1            # send HIL_STATE_QUATERNION every N steps
-    spin_wait = 0.0005         # s wall, lockstep: non-blocking polls before a wait blocks (quadcosim.waiting)
+    spin_wait = 0.0005         # s wall, lockstep: non-blocking polls before a wait blocks (quadcosim.core.waiting)
     fmu = "path/Quadrotor.fmu" # default: built by quadcosim.fmu.build.ensure_fmu()
     ready_file = "path.json"   # written once every vehicle listens (see quadcosim.gateway.server)
     summary_file = "path.json" # written at exit: counters and end state per vehicle
@@ -43,7 +43,7 @@ Schema (units beside every value; all keys optional unless marked)
     instance = 0               # REQUIRED, ≥ 0; unique; port 4560 + instance + offset
     sysid = 1                  # default instance + 1
     name = "leader"            # default "vehicle<instance>"; [A-Za-z0-9_.-]
-    vehicle = "os4"            # vehicle definition (quadcosim.vehicle.load_vehicle)
+    vehicle = "os4"            # vehicle definition (quadcosim.core.vehicle.load_vehicle)
     telemetry = "out/1_leader.csv"   # plant telemetry CSV (absent = none)
     tlog = "out/1_leader.tlog"       # MAVLink log (absent = none)
     telemetry_every = 1        # write every N-th step
@@ -75,9 +75,9 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from quadcosim.geo import Home
-from quadcosim.ports import HIL_BASE
-from quadcosim import waiting
+from quadcosim.core.geo import Home
+from quadcosim.core.ports import HIL_BASE
+from quadcosim.core import waiting
 
 from .sensors import SensorConfig
 

@@ -29,14 +29,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadcosim import hil
-from quadcosim.geo import MAG_FIELD_NED, Home, isa_density, isa_pressure, isa_temperature, ned_to_geodetic, pressure_altitude
+from quadcosim.core.link import hil
+from quadcosim.core.geo import MAG_FIELD_NED, Home, isa_density, isa_pressure, isa_temperature, ned_to_geodetic, pressure_altitude
 
 from .plant import OUTPUT_INDEX
 
 Vec3 = tuple[float, float, float]
 
-#: Geomagnetic field near the default home, NED [T] (quadcosim.geo.MAG_FIELD_NED).
+#: Geomagnetic field near the default home, NED [T] (quadcosim.core.geo.MAG_FIELD_NED).
 MAG_FIELD_ZURICH: Vec3 = MAG_FIELD_NED
 
 

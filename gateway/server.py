@@ -51,7 +51,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from quadcosim import waiting
+from quadcosim.core import waiting
 
 from .config import GatewayConfig
 from .control import ControlError, LineBuffer, RealTimeControl

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from quadcosim import hil
-from quadcosim.spool import RowSpool
-from quadcosim.vehicle import load_vehicle
+from quadcosim.core.link import hil
+from quadcosim.core.spool import RowSpool
+from quadcosim.core.vehicle import load_vehicle
 
 from .config import GatewayConfig, VehicleConfig
 from .disturbances import DisturbanceSchedule, WindModel
@@ -43,7 +43,7 @@ log = logging.getLogger(__name__)
 TELEMETRY_COLUMNS = ("t",) + OUTPUT_NAMES + ("omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4")
 
 #: Telemetry rows held in memory before they go to the binary spool (the CSV text is written at
-#: close, see :mod:`quadcosim.spool`: formatting a float costs more than a plant step).
+#: close, see :mod:`quadcosim.core.spool`: formatting a float costs more than a plant step).
 TELEMETRY_BATCH = 512
 
 

@@ -1,23 +1,23 @@
 """The gateway's hot path on the wire: its per-step frames encoded, the usual answer decoded.
 
-These are fast paths of :mod:`quadcosim.hil` for the two things the gateway does every step:
+These are fast paths of :mod:`quadcosim.core.link.hil` for the two things the gateway does every step:
 
 * :class:`FrameEncoder` packs ``HIL_SENSOR`` and ``HIL_STATE_QUATERNION`` (SI values from the
   plant's output list) into MAVLink 2 frames, byte for byte what
-  :func:`quadcosim.hil.encode_hil_sensor_values` and :func:`quadcosim.hil.encode_hil_state_values`
+  :func:`quadcosim.core.link.hil.encode_hil_sensor_values` and :func:`quadcosim.core.link.hil.encode_hil_state_values`
   give (same float expressions, same rounding, same sequence numbers: it advances the
-  vehicle's :class:`quadcosim.hil.Encoder`), without the intermediate tuples and calls;
+  vehicle's :class:`quadcosim.core.link.hil.Encoder`), without the intermediate tuples and calls;
 * :func:`single_actuator_frame` recognises a received chunk that is exactly one valid
   ``HIL_ACTUATOR_CONTROLS`` frame from the expected system (what a lockstep autopilot sends
   each step), so it skips the general resynchronising parser; anything else returns None and
-  goes through :class:`quadcosim.hil.FrameParser`;
+  goes through :class:`quadcosim.core.link.hil.FrameParser`;
 * :class:`ActuatorReader` is the same check narrowed to the frame every armed autopilot sends
   (full length: ``mode`` is its last byte and is never zero with ``HIL_ENABLED`` set), and
   gives just the fields a quadrotor uses (time, the four rotor controls, mode) without
-  building the payload or an :class:`quadcosim.hil.ActuatorControls`.
+  building the payload or an :class:`quadcosim.core.link.hil.ActuatorControls`.
 
-Units: SI in, MAVLink units only in the bytes (see :mod:`quadcosim.hil`). The tests check both
-against :mod:`quadcosim.hil` (which is checked against pymavlink) over random and edge values.
+Units: SI in, MAVLink units only in the bytes (see :mod:`quadcosim.core.link.hil`). The tests check both
+against :mod:`quadcosim.core.link.hil` (which is checked against pymavlink) over random and edge values.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ import math
 import struct
 from collections.abc import Sequence
 
-from quadcosim import hil
-from quadcosim.geo import Home
+from quadcosim.core.link import hil
+from quadcosim.core.geo import Home
 
 from .plant import OUTPUT_INDEX
 
@@ -70,9 +70,9 @@ class FrameEncoder:
 
     Parameters
     ----------
-    encoder : quadcosim.hil.Encoder
+    encoder : quadcosim.core.link.hil.Encoder
         The vehicle's simulator-side encoder (its ``seq`` is advanced per frame, so frames
-        encoded here and by :mod:`quadcosim.hil` interleave in sequence).
+        encoded here and by :mod:`quadcosim.core.link.hil` interleave in sequence).
     home : Home
         Geodetic origin of NED (position → lat/lon/alt).
     """
@@ -109,7 +109,7 @@ class FrameEncoder:
         """``HIL_STATE_QUATERNION`` (ground truth, airspeeds 0) from the plant's output list (SI)."""
         # one unpacking instead of sixteen look-ups (the order is checked at import, see _OUT_HEAD)
         x, y, z, vn, ve, vd, _phi, _theta, _psi, p, q, r, qw, qx, qy, qz, ax, ay, az = out[:19]
-        # quadcosim.geo.ned_to_geodetic, expression for expression (same bytes)
+        # quadcosim.core.geo.ned_to_geodetic, expression for expression (same bytes)
         lon = self.home_lon + math.degrees(y / self.re)
         if not -180.0 <= lon < 180.0:
             lon = (lon + 180.0) % 360.0 - 180.0

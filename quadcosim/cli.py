@@ -17,10 +17,10 @@ from collections.abc import Sequence
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "fmu": ("quadcosim.fmu.cli", "build, inspect and check the Quadrotor.fmu plant"),
     "gateway": ("quadcosim.gateway.cli", "run simulated vehicles (MAVLink HIL simulator side)"),
-    "run": ("quadcosim.run_cli", "fly a scenario end to end and write its results folder"),
+    "run": ("quadcosim.run.cli", "fly a scenario end to end and write its results folder"),
     "validate": ("quadcosim.validate_cli", "check a scenario file without flying"),
-    "report": ("quadcosim.report_cli", "re-draw or compare finished runs"),
-    "train-anfis": ("quadcosim.controller.training_cli", "train the ANFIS attitude controller"),
+    "report": ("quadcosim.results.cli", "re-draw or compare finished runs"),
+    "train-anfis": ("quadcosim.training.cli", "train the ANFIS attitude controller"),
 }
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from quadcosim.scenario import ScenarioError, dump_scenario, load_scenario
+from quadcosim.core.schema.scenario import ScenarioError, dump_scenario, load_scenario
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

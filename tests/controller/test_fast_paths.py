@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadcosim.controller.mixer import mix, mix_plus_values
-from quadcosim.controller.params import NominalParams
-from quadcosim.controller.team import build_cascade
-from quadcosim.controller.types import PositionReference, VehicleState
+from quadcosim.controller.laws.mixer import mix, mix_plus_values
+from quadcosim.controller.laws.params import NominalParams
+from quadcosim.controller.autopilot.cascades import build_cascade
+from quadcosim.controller.laws.types import PositionReference, VehicleState
 
 
 @pytest.mark.parametrize("inner", ["anfis", "backstepping"])
@@ -49,8 +49,8 @@ def test_step_floats_and_update_values_equal_the_object_paths() -> None:
     TeamPlanner.update into Cascade.step, through a stationary-obstacle bypass."""
     from pathlib import Path
 
-    from quadcosim.controller.planner import TeamPlanner
-    from quadcosim.scenario import load_scenario
+    from quadcosim.controller.team.planner import TeamPlanner
+    from quadcosim.core.schema.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper_scenario2_static.toml")
     pa, pb = TeamPlanner(sc), TeamPlanner(sc)

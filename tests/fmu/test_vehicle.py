@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from quadcosim.vehicle import VehicleError, load_vehicle, packaged_vehicles, parse_vehicle
+from quadcosim.core.vehicle import VehicleError, load_vehicle, packaged_vehicles, parse_vehicle
 
 
 def test_os4_equals_the_fmu_defaults(model_description):

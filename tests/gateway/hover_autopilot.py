@@ -19,8 +19,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from quadcosim import hil
-from quadcosim.geo import DEFAULT_HOME, Home
+from quadcosim.core.link import hil
+from quadcosim.core.geo import DEFAULT_HOME, Home
 
 
 @dataclass

@@ -16,7 +16,7 @@ import pytest
 from gateway_support import make_config
 from hover_autopilot import HoverAutopilot
 
-from quadcosim import hil
+from quadcosim.core.link import hil
 from quadcosim.gateway.cli import CONTROL_PREFIX, READY_PREFIX
 from quadcosim.gateway.config import dump_config
 from quadcosim.gateway.control import ControlError, LineBuffer, RealTimeControl

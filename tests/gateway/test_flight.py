@@ -10,7 +10,7 @@ import pytest
 from hover_autopilot import HoverLaw, HoverAutopilot
 from gateway_support import make_config
 
-from quadcosim import hil
+from quadcosim.core.link import hil
 from quadcosim.gateway.server import AutopilotTimeout
 
 
@@ -156,7 +156,7 @@ def _telemetry(path):
 def clean_run(fmu_path, tmp_path_factory):
     """Final state and telemetry of a fault-free 0.4 s hover."""
     from gateway_support import GatewayThread
-    from quadcosim.ports import free_offset
+    from quadcosim.core.ports import free_offset
 
     d = tmp_path_factory.mktemp("clean")
     cfg = make_config(free_offset(1), d, end_time=0.4)

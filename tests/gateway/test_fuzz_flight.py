@@ -7,7 +7,7 @@ from gateway_support import GatewayThread, make_config
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from quadcosim.ports import free_offset
+from quadcosim.core.ports import free_offset
 
 END = 0.2  # s: 50 lockstep steps per example
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from quadcosim import hil
+from quadcosim.core.link import hil
 from quadcosim.gateway.config import config_from_mapping
 from quadcosim.gateway.server import end_step
 from quadcosim.gateway.vehicle import VehicleSim

@@ -8,7 +8,9 @@ import fmpy
 import numpy as np
 import pytest
 
-from quadcosim import geo, hil
+from quadcosim.core import geo
+
+from quadcosim.core.link import hil
 from quadcosim.gateway.config import ConfigError, DisturbanceEvent, WindConfig, config_from_mapping, dump_config, load_config
 from quadcosim.gateway.disturbances import DisturbanceSchedule, WindModel
 from quadcosim.gateway.plant import OUTPUT_NAMES, Plant, PlantError

@@ -1,4 +1,4 @@
-"""The gateway's fast frame paths agree byte for byte with quadcosim.hil (itself checked against pymavlink)."""
+"""The gateway's fast frame paths agree byte for byte with quadcosim.core.link.hil (itself checked against pymavlink)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from quadcosim import hil
+from quadcosim.core.link import hil
 from quadcosim.gateway.plant import OUTPUT_INDEX, OUTPUT_NAMES
 from quadcosim.gateway.wire import FrameEncoder, single_actuator_frame
-from quadcosim.geo import Home
+from quadcosim.core.geo import Home
 
 _f = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False) | st.sampled_from([0.0, -0.0, 0.5, -0.5, 1e6, -1e6, math.nan])
 

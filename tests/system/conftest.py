@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from quadcosim.ports import free_offset
-from quadcosim.runner import RunResult, run_scenario
-from quadcosim.scenario import load_scenario, replace_in
+from quadcosim.core.ports import free_offset
+from quadcosim.run.runner import RunResult, run_scenario
+from quadcosim.core.schema.scenario import load_scenario, replace_in
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
@@ -35,8 +35,3 @@ def module_tmp(tmp_path_factory) -> Path:
 def flight():
     """The :func:`fly` helper."""
     return fly
-
-
-@pytest.fixture(scope="session")
-def scenarios_dir() -> Path:
-    return SCENARIOS

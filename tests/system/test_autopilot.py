@@ -18,19 +18,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadcosim import hil, ports
-from quadcosim.controller.autopilot import HilClient, LinkClosed, controls_from_omega, state_from_payload
-from quadcosim.controller.obstacle_pilot import (
-    TrafficReceiver,
-    broadcast_stamp_ms,
-    decode_global_position_int,
-    encode_global_position_int,
-)
-from quadcosim.controller.team import FleetLink, build_cascade, load_run_config
-from quadcosim.controller.telemetry_log import COLUMNS, ControlLog
-from quadcosim.controller.types import PositionReference
-from quadcosim.geo import Home
-from quadcosim.results import CONTROL_COLUMNS
+from quadcosim.core.link import hil
+
+from quadcosim.core import ports
+from quadcosim.controller.autopilot.hil_client import HilClient, LinkClosed, controls_from_omega, state_from_payload, state_of_sample
+from quadcosim.controller.autopilot.traffic import TrafficReceiver, broadcast_stamp_ms, decode_global_position_int, encode_global_position_int
+from quadcosim.controller.autopilot.fleet_link import FleetLink
+from quadcosim.controller.autopilot.cascades import build_cascade
+from quadcosim.controller.autopilot.run_config import load_run_config
+from quadcosim.controller.autopilot.control_log import COLUMNS, ControlLog
+from quadcosim.controller.laws.types import PositionReference
+from quadcosim.core.geo import Home
+from quadcosim.results.layout import CONTROL_COLUMNS
 
 HOME = Home()
 
@@ -185,7 +184,7 @@ def test_fast_state_decode_equals_the_codec(q, pos, vel):
     frame = hil.encode_hil_state_values(enc, 123456, quat, (0.1, -0.2, 0.3), pos, vel, (0.0, 0.0, -9.81), HOME)
     payload = hil.FrameParser().feed(frame)[0].payload
     fast = state_from_payload(payload, HOME)
-    ref = hil.decode_hil_state_quaternion(payload, HOME).vehicle_state()
+    ref = state_of_sample(hil.decode_hil_state_quaternion(payload, HOME))
     assert fast.t == ref.t
     for name in ("position", "velocity", "euler", "rates"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name))
@@ -238,7 +237,7 @@ def test_global_position_int_matches_pymavlink_byte_for_byte():
     enc = hil.Encoder(4, 1)
     pos, vel, yaw = (12.5, -3.25, -10.0), (1.0, -0.5, 0.02), math.radians(123.4)
     ours = encode_global_position_int(enc, 7_300_000, pos, vel, yaw, HOME)
-    from quadcosim.geo import ned_to_geodetic
+    from quadcosim.core.geo import ned_to_geodetic
 
     lat, lon, alt = ned_to_geodetic(*pos, HOME)
     mav = mavlink.MAVLink(None, srcSystem=4, srcComponent=1)
@@ -261,7 +260,7 @@ def test_broadcast_stamp_is_the_latest_sent_at_or_before_t():
 
 
 def test_traffic_receiver_waits_for_the_report_of_the_time(port_offset, scenarios_dir):
-    from quadcosim.scenario import load_scenario
+    from quadcosim.core.schema.scenario import load_scenario
 
     sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
     port = 14560 + port_offset

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from quadcosim.results import load_run
+from quadcosim.results.load import load_run
 
 pytestmark = pytest.mark.slow
 

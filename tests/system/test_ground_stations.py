@@ -31,8 +31,8 @@ from mavsdk.plugins.telemetry import LandedState, Telemetry
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadcosim.controller.gcs.geodesy import DEFAULT_ORIGIN, ned_to_geodetic
-from quadcosim.ports import free_offset
+from quadcosim.controller.groundstation.geodesy import DEFAULT_ORIGIN, ned_to_geodetic
+from quadcosim.core.ports import free_offset
 
 FLEET = """
 name = "gcs_fleet"

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from quadcosim.results import load_run
+from quadcosim.results.load import load_run
 
 
 pytestmark = pytest.mark.slow

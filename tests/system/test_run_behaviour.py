@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from quadcosim.results import load_run
-from quadcosim.scenario import ScenarioError
+from quadcosim.results.load import load_run
+from quadcosim.core.schema.scenario import ScenarioError
 
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,7 +48,7 @@ def test_malformed_scenario_is_refused_before_anything_starts(tmp_path, scenario
     bad.write_text(text.replace('controller = "anfis"', 'controller = "pid"').replace("duration = 60.0", "duration = -1.0"),
                    encoding="utf-8")  # fmt: skip
     out = tmp_path / "results"
-    from quadcosim.runner import run_scenario
+    from quadcosim.run.runner import run_scenario
 
     with pytest.raises(ScenarioError) as info:
         run_scenario(bad, out, progress=False, port_offset=0)
@@ -123,7 +123,7 @@ def test_ground_stations_see_every_team_vehicle(tmp_path, port_offset, flight):
 
     from pymavlink.dialects.v20 import common as mavlink
 
-    from quadcosim.ports import gcs_port
+    from quadcosim.core.ports import gcs_port
 
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", gcs_port(port_offset)))

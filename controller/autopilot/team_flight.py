@@ -1,0 +1,305 @@
+"""The controller process: the autopilot of every team vehicle, flying them in lockstep.
+
+Run as ``python -m quadcosim.controller.autopilot.team_flight --config RUN.toml`` (the scenario runner does) or
+call :func:`fly_team`. It connects to each team vehicle's gateway over its HIL link
+(:class:`~quadcosim.controller.autopilot.hil_client.HilClient`), builds one
+:class:`~quadcosim.controller.laws.cascade.Cascade` per vehicle (nominal parameters from the vehicle
+definition, inner loop ``anfis`` or ``backstepping``) and the
+:class:`~quadcosim.controller.team.planner.TeamPlanner`, and flies:
+
+**Lockstep for the team.** Each step gathers every vehicle's frame set for the same simulation
+time (nothing is sent until all are in), learns the obstacles' positions for that time from
+their broadcasts (:class:`~quadcosim.controller.autopilot.obstacle_pilots.TrafficReceiver`), runs the
+planner and the cascades, and only then answers every vehicle: all answers go out before the
+next gather, so the team shares one round trip per step instead of paying one per vehicle.
+The result depends only on the bytes received, so a run is deterministic.
+
+**Real time** (gateways pacing the plant to the wall clock): every frame set is answered as
+soon as it arrives, with the latest state of the others for the planner.
+
+Start ``hover``: the gateways start the vehicles in flight, armed from the first answer.
+Start ``ground``: the vehicles rest on the ground, are armed at the first answer and take off
+along the planner's climb to the formation altitude (mode ``takeoff``), then fly.
+
+Per vehicle it writes the raw control CSV (:mod:`.telemetry_log`) and, every ~0.2 s of wall
+time, a status file (JSON: ``t`` [s], ``steps``, ``phase``) for the progress bar. Exit status:
+0 done, 2 bad config, 3 a link failed (its message on stderr and in the status file), 130
+interrupted.
+
+Its run config: :mod:`quadcosim.controller.autopilot.run_config`.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from quadcosim.controller.autopilot.cascades import build_cascade, make_estimator
+from quadcosim.controller.autopilot.control_log import ControlLog
+from quadcosim.controller.autopilot.fleet_link import FleetLink, RunEnded
+from quadcosim.controller.autopilot.hil_client import HilClient, LinkClosed
+from quadcosim.controller.autopilot.process import Status, process_main
+from quadcosim.controller.autopilot.run_config import RunConfig
+from quadcosim.controller.autopilot.traffic import TrafficReceiver
+from quadcosim.controller.groundstation.hook import ground_link_hook
+from quadcosim.controller.laws.cascade import CascadeOutput
+from quadcosim.controller.laws.types import PositionReference, VehicleState
+from quadcosim.core import ports
+from quadcosim.core.geo import Home
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TeamTiming:
+    """Wall time [s] the process spent, by part."""
+
+    steps: int = 0
+    wall: float = 0.0
+    wait: float = 0.0
+    #: the part of ``wait`` spent reading and decoding the frames that came in
+    receive: float = 0.0
+    planner: float = 0.0
+    cascades: float = 0.0
+    traffic: float = 0.0
+    #: answering the gateways and writing the control CSVs
+    io: float = 0.0
+    #: CPU time of this process over the flight (user + system): unlike the wall times above,
+    #: it does not count time the machine gave to other processes
+    cpu: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "receive", "planner", "cascades", "traffic", "io", "cpu")}
+        if self.steps:
+            d["per_step_us"] = 1e6 * self.wall / self.steps
+            d["per_step_control_us"] = 1e6 * (self.planner + self.cascades) / self.steps
+        return d
+
+
+#: hook called every control step for each team vehicle: (index, state, output, armed, mode)
+StepHook = Callable[[int, VehicleState, CascadeOutput, bool, str], None]
+
+
+def _fly_lockstep(fleet: FleetLink, leader: int, dt_usec: int, end_usec: int, plan: Callable[[int], None],
+                  answer: Callable[[int], None], stop: Callable[[], bool] | None) -> None:  # fmt: skip
+    """Lockstep for the team, pipelined: each step's planner runs as soon as the leader's frame
+    set of that time is in (it needs the leader's state and the time only), and then each
+    vehicle is answered as soon as its own frame set is in, while the gateway is still stepping
+    the others. A vehicle's answer depends only on its own state and the step's references, so
+    the order in which frames arrive changes nothing in the results. A step begins only when
+    every vehicle has been answered for the one before.
+
+    Raises
+    ------
+    RuntimeError
+        A frame set is not of the step being answered (names the vehicle and both times).
+    """
+    clients = fleet.clients
+    n = len(clients)
+    early: list[int] = []  # fresh for the next step while the current one was still answered
+    t_us = None
+    while True:
+        if stop is not None and stop():
+            return
+        lead = clients[leader]
+        while not lead.fresh:
+            early.extend(fleet.arrivals())
+        t_us = lead.time_usec if t_us is None else t_us + dt_usec
+        if lead.time_usec != t_us:
+            raise RuntimeError(f"lockstep broken: {lead.name} is at t = {lead.t:.6f} s, the team at {t_us / 1e6:.6f} s")
+        plan(t_us)
+        answer(leader)
+        answered = 1
+        queue, early = early, []
+        while True:
+            for i in queue:
+                c = clients[i]
+                if i == leader or not c.fresh:
+                    if c.fresh and c.time_usec > t_us:
+                        early.append(i)  # the leader's next set, already back
+                    continue
+                if c.time_usec != t_us:
+                    if c.time_usec == t_us + dt_usec:
+                        early.append(i)  # answered already: the gateway sent its next set
+                        continue
+                    raise RuntimeError(f"lockstep broken: {c.name} is at t = {c.t:.6f} s, the team at {t_us / 1e6:.6f} s")
+                answer(i)
+                answered += 1
+            if answered == n:
+                break
+            queue = fleet.arrivals()
+        if t_us >= end_usec:
+            return
+
+
+def _fly_realtime(fleet: FleetLink, leader: int, end_usec: int, plan: Callable[[int], None],
+                  answer: Callable[[int], None], stop: Callable[[], bool] | None) -> None:  # fmt: skip
+    """Real time: every frame set is answered as soon as it arrives, the planner run for the
+    latest time among them with the latest state of the others (once every vehicle has sent one)."""
+    clients = fleet.clients
+    while True:
+        if stop is not None and stop():
+            return
+        try:
+            fresh = fleet.gather(need_all=any(c.values is None for c in clients))
+        except RunEnded:
+            return
+        t_us = max(clients[i].time_usec for i in fresh)
+        plan(t_us)
+        for i in fresh:
+            answer(i)
+        if t_us >= end_usec:
+            return
+
+
+def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Callable[[], bool] | None = None) -> TeamTiming:
+    """Fly the scenario's team until its duration; return where the wall time went.
+
+    Parameters
+    ----------
+    scenario : quadcosim.core.schema.scenario.Scenario
+    cfg : RunConfig
+    hooks : sequence of StepHook
+        Called after each control step per vehicle (e.g. one ground-station link per vehicle
+        publishing the vehicle's state and polling for requests).
+    stop : callable, optional
+        Polled every step; True ends the flight early (as Ctrl-C does).
+
+    Raises
+    ------
+    LinkClosed, TimeoutError, ConnectionError
+        A link failed; the message names the vehicle.
+    """
+    from quadcosim.controller.team.planner import TeamPlanner
+
+    inner = cfg.controller or scenario.controller
+    lockstep = scenario.mode == "lockstep"
+    dt = scenario.dt
+    dt_usec = int(round(dt * 1e6))
+    end_usec = scenario.steps * dt_usec
+    home = Home(scenario.home.lat, scenario.home.lon, scenario.home.alt)
+    team = scenario.team
+    status = Status(cfg.status_file)
+    timing = TeamTiming()
+
+    cascades = [build_cascade(v.vehicle, inner) for v in team]
+    omega_max = [c.params.omega_max for c in cascades]
+    planner = TeamPlanner(scenario)
+    estimating = scenario.state_source == "estimator"
+    logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, dt, estimate=estimating)
+            for i, v in enumerate(team)]  # fmt: skip
+    traffic = TrafficReceiver(scenario, cfg.traffic_port, cfg.port_offset, home) if scenario.moving_obstacles else None
+    # "connecting" also says the traffic port listens: obstacle pilots may start broadcasting
+    status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
+    estimators = [make_estimator(scenario, home) for _ in team]
+    clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})",
+                         estimator=estimators[i]) for i, v in enumerate(team)]  # fmt: skip
+    fleet = None
+    links: list = []
+    if cfg.ground_links:
+        hook, links = ground_link_hook(scenario, cfg.port_offset, planner, cascades)
+        hooks = (*hooks, hook)
+    t_wall0 = time.monotonic()
+    cpu0 = time.process_time()
+    try:
+        deadline = time.monotonic() + cfg.connect_timeout
+        for c in clients:
+            c.connect(timeout=max(0.1, deadline - time.monotonic()))
+        # a link the gateway closes once its vehicle has reached the end is the end, not a failure:
+        # in lockstep the leader, answered first, may see its link close while the others'
+        # last frame sets are still read; in real time frames of the last 0.5 s may be in flight
+        grace = end_usec if lockstep else max(0, end_usec - int(0.5e6))
+        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait)
+        status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
+        ground = scenario.start == "ground"
+        climb = planner.climb_time if ground else 0.0
+        # the hot path carries each state as its 13 floats; VehicleState objects are built only
+        # where they are used: the leader's for the planner, every one for the hooks
+        states: list[VehicleState | None] = [None] * len(team)
+        leader = planner.leader
+        step: list = [None, "", ()]  # the planner's output for the step being answered: refs, mode, armed
+
+        def plan(t_us: int) -> None:
+            """Run the planner for time t_us [µs] (the leader's state of that time is in)."""
+            t = t_us / 1e6
+            a = time.perf_counter()
+            # lockstep waits for the broadcast of this very time (determinism); real time takes the latest
+            tracks = traffic.tracks_at(t_us, cfg.broadcast_wait if lockstep else 0.0) if traffic is not None else None
+            b = time.perf_counter()
+            states[leader] = clients[leader].state if planner.senses_leader else None
+            step[:] = planner.update_values(t, states, tracks), "takeoff" if t < climb else planner.mode, planner.armed
+            timing.traffic += b - a
+            timing.planner += time.perf_counter() - b
+            timing.steps += 1
+            status.write(phase="flying", t=t, steps=timing.steps, duration=scenario.duration)
+
+        def answer(i: int) -> None:
+            """Vehicle i's cascade on its fresh state and the step's reference; send, log, hooks."""
+            c0 = time.perf_counter()
+            client = clients[i]
+            refs, mode, armed = step
+            ref = refs[i]
+            armed = armed[i]
+            if hooks:
+                # the hooks take the full output objects (the same numbers as step_floats)
+                states[i] = client.state
+                out = cascades[i].step(states[i], PositionReference.from_values(ref), dt)
+                v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
+            else:
+                v = cascades[i].step_floats(client.values, ref, dt)
+            e = time.perf_counter()
+            try:
+                client.send_rotor_speeds(v[7], v[8], v[9], v[10], omega_max[i], armed=armed, lockstep=lockstep)
+            except LinkClosed:
+                if grace is None or client.time_usec < grace:
+                    raise
+                # real time: the gateway ended while older frames were being answered
+            logs[i].write_values(client.time_usec, ref[0], ref[1], ref[2], v, mode, client.values[1:10] if estimating else ())
+            f = time.perf_counter()
+            if hooks:
+                for hook in hooks:
+                    hook(i, states[i], out, armed, mode)
+            timing.cascades += e - c0 + time.perf_counter() - f
+            timing.io += f - e
+
+        t_wall0 = time.monotonic()
+        cpu0 = time.process_time()
+        if lockstep:
+            _fly_lockstep(fleet, leader, dt_usec, end_usec, plan, answer, stop)
+        else:
+            _fly_realtime(fleet, leader, end_usec, plan, answer, stop)
+    finally:
+        timing.wall = time.monotonic() - t_wall0
+        timing.cpu = time.process_time() - cpu0
+        if fleet is not None:
+            timing.wait = fleet.wait_time
+            timing.receive = fleet.receive_time
+        for lg in logs:
+            lg.close()
+        if fleet is not None:
+            fleet.close()
+        for c in clients:
+            c.close()
+        if traffic is not None:
+            traffic.close()
+        for link in links:
+            link.close()
+        for ev in planner.events:
+            log.info("planner t = %.2f s: %s: %s", ev.t, ev.kind, ev.detail)
+    status.write(force=True, phase="done", t=scenario.duration, steps=timing.steps, duration=scenario.duration,
+                 timing=timing.as_dict(), events=[[e.t, e.kind, e.detail] for e in planner.events])  # fmt: skip
+    return timing
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m quadcosim.controller.autopilot.team_flight --config RUN.toml``; see the module docstring."""
+    return process_main(argv, "python -m quadcosim.controller.autopilot.team_flight", __doc__.splitlines()[0], "controller",
+                        fly_team, (LinkClosed, TimeoutError, ConnectionError, RuntimeError, ValueError), status=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

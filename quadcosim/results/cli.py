@@ -1,0 +1,67 @@
+"""``quadcosim report RUN [RUN ...] [--out DIR]``: re-draw or compare finished runs without re-flying.
+
+With one run folder, recomputes ``metrics.json``, re-draws the figures and rewrites
+``report.md`` (in the run folder, or in ``--out``). With several, writes a comparison report
+(side-by-side metrics and comparison figures) to ``--out``, by default
+``<parent of the first run>/compare_<run1>__<run2>…``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from quadcosim.results import metrics, report
+from quadcosim.results.layout import ResultsError
+from quadcosim.results.load import load_run
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the ``report`` subcommand's arguments."""
+    parser.add_argument("runs", nargs="+", type=Path, metavar="RUN", help="results folder(s) of finished runs")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default: the run folder for one run; compare_<names> beside the first run for several)")
+    parser.add_argument("--label", action="append", default=None, metavar="NAME",
+                        help="label of each run in a comparison, in order (default: its controller, else its folder name)")
+
+
+def default_comparison_dir(runs: Sequence[Path]) -> Path:
+    """``<parent of the first run>/compare_<name1>__<name2>…``."""
+    return runs[0].parent / ("compare_" + "__".join(r.name for r in runs))
+
+
+def make_reports(runs: Sequence[Path], out: Path | None = None, labels: Sequence[str] | None = None) -> Path:
+    """Re-draw one run's report or compare several; return the report written.
+
+    Raises
+    ------
+    ResultsError
+        A folder is not a run folder (the message names it).
+    ValueError
+        ``labels`` given with a count different from the runs'.
+    """
+    if labels is not None and len(labels) != len(runs):
+        raise ValueError(f"--label given {len(labels)} time(s) for {len(runs)} run(s); give one per run or none")
+    loaded = [load_run(r) for r in runs]
+    if len(loaded) == 1:
+        metrics.write_metrics(loaded[0], out_dir=out)
+        return report.write_report(loaded[0], out)
+    return report.write_comparison(loaded, out or default_comparison_dir(list(runs)), labels)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Entry point of ``quadcosim report``; 0 on success, 2 on unusable input."""
+    missing = [str(r) for r in args.runs if not r.is_dir()]
+    if missing:
+        print(f"error: not a folder: {', '.join(missing)} (give results folders written by 'quadcosim run')",
+              file=sys.stderr)
+        return 2
+    try:
+        path = make_reports(args.runs, args.out, args.label)
+    except (ResultsError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0

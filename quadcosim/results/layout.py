@@ -1,0 +1,156 @@
+"""The results folder of a run: its layout, the per-vehicle telemetry merge, and loading it back.
+
+Layout (the project's DESIGN conventions)::
+
+    <root>/<scenario>_<YYYYmmdd-HHMMSS>/
+        scenario.toml                  the scenario as run (defaults filled in)
+        telemetry/<sysid>_<name>.csv   merged plant + controller telemetry, one row per plant sample
+        telemetry/units.json           unit of every telemetry column
+        mavlink/<sysid>_<name>.tlog    MAVLink log per vehicle
+        raw/<sysid>_<name>.plant.csv   what the gateway wrote (input of the merge)
+        raw/<sysid>_<name>.control.csv what the controller process wrote (input of the merge);
+                                       while a run flies both are binary spools (*.csv.spool,
+                                       see quadcosim.core.spool), written as CSV when it ends
+        metrics.json                   see :mod:`quadcosim.results.metrics`
+        figures/*.png                  see :mod:`quadcosim.results.figures`
+        report.md                      see :mod:`quadcosim.results.report`
+        timing.json                    machine-dependent figures (the only file that differs between reruns)
+
+"""
+
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import re
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+TELEMETRY_DIR = "telemetry"
+MAVLINK_DIR = "mavlink"
+RAW_DIR = "raw"
+FIGURES_DIR = "figures"
+SCENARIO_FILE = "scenario.toml"
+METRICS_FILE = "metrics.json"
+TIMING_FILE = "timing.json"
+REPORT_FILE = "report.md"
+UNITS_FILE = "units.json"
+
+#: FMU outputs in the order the gateway writes them (DESIGN: "The plant FMU").
+PLANT_OUTPUTS: tuple[str, ...] = (
+    "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
+    "qw", "qx", "qy", "qz", "acc_x", "acc_y", "acc_z",
+    "omega_1", "omega_2", "omega_3", "omega_4", "on_ground",
+)
+#: Controller columns (DESIGN: "Results folder").
+CONTROL_COLUMNS: tuple[str, ...] = (
+    "x_ref", "y_ref", "z_ref", "phi_ref", "theta_ref", "psi_ref",
+    "U1", "U2", "U3", "U4", "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4",
+)
+#: The plant CSV's applied rotor commands keep their meaning under this prefix in the merged
+#: file, because ``omega_cmd_j`` there is the controller's command (DESIGN's telemetry columns).
+APPLIED_PREFIX = "omega_applied_"
+
+
+
+
+class ResultsError(RuntimeError):
+    """A results folder or one of its files is unusable; the message names the file and the fix."""
+
+
+# --------------------------------------------------------------------------------------------
+# layout
+
+
+def run_folder_name(scenario_name: str, when: _dt.datetime) -> str:
+    """``<scenario>_<YYYYmmdd-HHMMSS>``; characters unsafe in file names become ``-``."""
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", scenario_name).strip("-") or "run"
+    return f"{safe}_{when.strftime('%Y%m%d-%H%M%S')}"
+
+
+def create_run_folder(root: str | Path, scenario_name: str, when: _dt.datetime | None = None) -> Path:
+    """Create and return a fresh run folder under ``root`` with its subfolders.
+
+    If the name is taken (two runs in the same second), ``-2``, ``-3`` … is appended.
+    """
+    root = Path(root)
+    when = when or _dt.datetime.now()
+    base = run_folder_name(scenario_name, when)
+    folder = root / base
+    n = 2
+    while folder.exists():
+        folder = root / f"{base}-{n}"
+        n += 1
+    for sub in (TELEMETRY_DIR, MAVLINK_DIR, RAW_DIR, FIGURES_DIR):
+        (folder / sub).mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def vehicle_stem(sysid: int, name: str) -> str:
+    """``<sysid>_<name>``, the stem of every per-vehicle file."""
+    if sysid < 1:
+        raise ValueError(f"sysid must be >= 1 (vehicle i has sysid i + 1), got {sysid}")
+    return f"{sysid}_{name}"
+
+
+def telemetry_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """``telemetry/<sysid>_<name>.csv`` of a run folder."""
+    return Path(folder) / TELEMETRY_DIR / f"{vehicle_stem(sysid, name)}.csv"
+
+
+def tlog_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """``mavlink/<sysid>_<name>.tlog`` of a run folder."""
+    return Path(folder) / MAVLINK_DIR / f"{vehicle_stem(sysid, name)}.tlog"
+
+
+def raw_plant_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """Where the gateway's plant CSV of a vehicle goes (input of :func:`merge_telemetry`)."""
+    return Path(folder) / RAW_DIR / f"{vehicle_stem(sysid, name)}.plant.csv"
+
+
+def raw_control_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """Where the controller process's CSV of a vehicle goes (input of :func:`merge_telemetry`)."""
+    return Path(folder) / RAW_DIR / f"{vehicle_stem(sysid, name)}.control.csv"
+
+
+# --------------------------------------------------------------------------------------------
+# timing.json
+
+
+def write_timing(folder: str | Path, *, wall_time_s: float, sim_time_s: float, **extra: object) -> Path:
+    """Write ``timing.json``: the machine-dependent figures of a run, kept apart from ``metrics.json``.
+
+    Parameters
+    ----------
+    folder : run folder
+    wall_time_s : wall-clock duration of the flight [s]
+    sim_time_s : simulated duration [s]
+    **extra : further JSON-able figures (e.g. ``steps``, ``n_vehicles``, ``peak_rss_mb``)
+
+    The real-time factor is ``sim_time_s / wall_time_s`` (> 1: faster than real time).
+    """
+    if wall_time_s < 0 or sim_time_s < 0:
+        raise ValueError(f"wall_time_s and sim_time_s must be >= 0, got {wall_time_s}, {sim_time_s}")
+    data: dict[str, object] = {
+        "wall_time_s": float(wall_time_s),
+        "sim_time_s": float(sim_time_s),
+        "real_time_factor": float(sim_time_s / wall_time_s) if wall_time_s > 0 else None,
+    }
+    clash = sorted(set(extra) & set(data))
+    if clash:
+        raise ValueError(f"timing fields {clash} are computed here; do not pass them in **extra")
+    data.update(extra)
+    path = Path(folder) / TIMING_FILE
+    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return path
+
+
+def write_scenario(folder: str | Path, toml_text: str) -> Path:
+    """Store the scenario as run (e.g. ``quadcosim.core.schema.scenario.dump_scenario(s)``) as ``scenario.toml``."""
+    path = Path(folder) / SCENARIO_FILE
+    path.write_text(toml_text, encoding="utf-8")
+    return path

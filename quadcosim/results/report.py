@@ -1,0 +1,238 @@
+"""Markdown reports: one run (``report.md`` with its metrics and figures), or several side by side.
+
+Reports hold no dates or machine figures, so a rerun of the same scenario gives the same file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from quadcosim.results import figures as F
+from quadcosim.results import metrics as M
+from quadcosim.results.layout import FIGURES_DIR, REPORT_FILE
+from quadcosim.results.load import Run
+
+COMPARISON_DIR = "figures"
+ANGLE_SYMBOL = {"phi": "φ", "theta": "θ"}
+
+
+def controller_name(scenario: Mapping[str, object]) -> str | None:
+    """The inner-loop controller a scenario dict names (``controller`` as a string, or
+    ``controller.inner_loop`` / ``control.inner_loop``), or None."""
+    c = scenario.get("controller")
+    if isinstance(c, str):
+        return c
+    for section in ("controller", "control"):
+        s = scenario.get(section)
+        if isinstance(s, Mapping):
+            for key in ("inner_loop", "inner", "attitude", "name"):
+                if isinstance(s.get(key), str):
+                    return str(s[key])
+    return None
+
+
+def run_labels(runs: Sequence[Run]) -> list[str]:
+    """A short distinct label per run: its controller name, else its folder name."""
+    labels = [controller_name(r.scenario) or r.folder.name for r in runs]
+    if len(set(labels)) != len(labels):
+        labels = [f"{lab} ({r.folder.name})" for lab, r in zip(labels, runs)]
+    return labels
+
+
+def _fmt(x: object, digits: int = 4) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return "—"
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(_fmt(c).replace("|", "\\|") for c in row) + " |" for row in rows]
+    return lines
+
+
+def _get(d: object, *keys: str) -> object:
+    for k in keys:
+        if not isinstance(d, Mapping) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def metrics_tables(m: Mapping[str, object]) -> list[str]:
+    """Markdown tables of one run's metrics dict (:func:`quadcosim.results.metrics.compute_metrics`)."""
+    lines: list[str] = []
+    vehicles = m.get("vehicles") or {}
+    rows = []
+    for name, v in vehicles.items():  # type: ignore[union-attr]
+        att = v.get("attitude", {})
+        rows.append([
+            name, v.get("role"),
+            _get(v, "tracking_rmse_m", "x"), _get(v, "tracking_rmse_m", "y"), _get(v, "tracking_rmse_m", "z"),
+            _get(v, "tracking_rmse_m", "xyz"),
+            _get(att, "phi", "peak_rad"), _get(att, "theta", "peak_rad"),
+            _get(att, "phi", "rms_rad"), _get(att, "theta", "rms_rad"),
+            _get(v, "control_effort", "U2"), _get(v, "control_effort", "U3"), _get(v, "control_effort", "U4"),
+        ])
+    lines += ["### Per vehicle", ""]
+    lines += _table(
+        ["vehicle", "role", "RMSE x [m]", "RMSE y [m]", "RMSE z [m]", "RMSE 3-D [m]",
+         "peak φ [rad]", "peak θ [rad]", "RMS φ [rad]", "RMS θ [rad]",
+         "∫U2² [N²s]", "∫U3² [N²s]", "∫U4² [N²m²s]"],
+        rows,
+    )
+    est_rows = [[name, _get(v, "estimation_error", "position_m", "rms"), _get(v, "estimation_error", "position_m", "peak"),
+                 _get(v, "estimation_error", "velocity_m_s", "rms"), *(_get(v, "estimation_error", "attitude_rad", a, "rms")
+                 for a in ("phi", "theta", "psi"))]
+                for name, v in vehicles.items() if "estimation_error" in v]  # type: ignore[union-attr]  # fmt: skip
+    if est_rows:
+        lines += ["", "### State estimation", "",
+                  "The autopilots flew on their own estimates from HIL_SENSOR and HIL_GPS; their error "
+                  "against the plant's state:", ""]
+        lines += _table(["vehicle", "position RMS [m]", "position peak [m]", "velocity RMS [m/s]",
+                         "φ RMS [rad]", "θ RMS [rad]", "ψ RMS [rad]"], est_rows)  # fmt: skip
+    form = m.get("formation") or {}
+    if form:
+        lines += ["", "### Formation", "",
+                  f"The team reached its formation slots at t = {_fmt(form.get('t_converged_s'))} s "
+                  f"(every follower within {_fmt(_get(m, 'settings', 'convergence_band'))} m of its slot for "
+                  f"{_fmt(_get(m, 'settings', 'convergence_hold'))} s); from then on the formation error "
+                  f"(actual minus commanded offset from the leader) has RMSE "
+                  f"{_fmt(form.get('rmse_after_convergence_m'))} m.", ""]
+        lines += _table(
+            ["follower", "RMSE [m]", "max [m]", "converged at [s]", "RMSE after [m]"],
+            [[n, f.get("rmse_m"), f.get("max_error_m"), f.get("t_converged_s"), f.get("rmse_after_convergence_m")]
+             for n, f in form.get("followers", {}).items()],
+        )
+    sep = m.get("separation") or {}
+    if sep:
+        lines += ["", "### Separation", "",
+                  f"Minimum distance between team members: {_fmt(sep.get('min_distance_m'))} m "
+                  f"({_fmt(sep.get('pair'))} at t = {_fmt(sep.get('t_s'))} s).", ""]
+        lines += _table(["pair", "min distance [m]", "at t [s]"],
+                        [[k, p.get("min_distance_m"), p.get("t_s")] for k, p in sep.get("pairs", {}).items()])
+    obs = m.get("obstacles") or {}
+    if obs:
+        lines += ["", "### Obstacles", ""]
+        lines += _table(["obstacle", "kind", "min distance [m]", "vehicle", "at t [s]"],
+                        [[k, o.get("kind"), o.get("min_distance_m"), o.get("vehicle"), o.get("t_s")]
+                         for k, o in obs.get("obstacles", {}).items()])
+    modes = m.get("modes") or []
+    if any(iv.get("mode") != "formation" for iv in modes):  # type: ignore[union-attr]
+        lines += ["", "### Leader modes", ""]
+        lines += _table(["mode", "from [s]", "to [s]"], [[iv.get("mode"), iv.get("t_start_s"), iv.get("t_end_s")] for iv in modes])
+    dist = m.get("disturbances") or []
+    if dist:
+        lines += ["", "### Disturbances", "",
+                  "Rejection time: from the disturbance until the tracking error is back within "
+                  f"{_fmt(_get(m, 'settings', 'rejection_margin'))} m of its pre-disturbance level and "
+                  f"stays there {_fmt(_get(m, 'settings', 'rejection_hold'))} s.", ""]
+        lines += _table(["vehicle", "t [s]", "pre error [m]", "peak error [m]", "rejection time [s]"],
+                        [[d.get("vehicle"), d.get("t_s"), d.get("pre_error_m"), d.get("peak_error_m"),
+                          d.get("rejection_time_s")] for d in dist])
+    return lines
+
+
+def _figure_lines(drawn: Sequence[F.FigureInfo], rel_dir: str) -> list[str]:
+    lines = ["## Figures", ""]
+    for f in drawn:
+        paper = f" (paper fig. {f.paper})" if f.paper else ""
+        alt = f.caption.replace("[", "(").replace("]", ")")  # brackets would end the alt text
+        lines += [f"### {f.caption}{paper}", "", f"![{alt}]({rel_dir}/{f.filename})", ""]
+    return lines
+
+
+def write_report(run: Run, out_dir: str | Path | None = None, settings: M.MetricSettings | None = None) -> Path:
+    """Draw the run's figures into ``<out_dir>/figures/`` and write ``<out_dir>/report.md``
+    (``out_dir`` defaults to the run folder). Returns the report's path."""
+    out_dir = Path(out_dir or run.folder)
+    drawn = F.draw_run_figures(run, out_dir / FIGURES_DIR)
+    m = M.compute_metrics(run, settings)
+    lines = [f"# {run.name}", ""]
+    desc = run.scenario.get("description")
+    if isinstance(desc, str) and desc:
+        lines += [desc.strip(), ""]
+    ctrl = controller_name(run.scenario)
+    lines += [
+        f"- inner loop: {ctrl or 'not stated'}",
+        f"- simulated: {_fmt(m.get('duration_s'))} s",
+        "- vehicles: " + ", ".join(f"{v.sysid} {v.name} ({v.role})" for v in run.vehicles),
+        "",
+        "## Metrics",
+        "",
+        "All in SI (m, s, rad, N); the full set is in `metrics.json`.",
+        "",
+    ]
+    lines += metrics_tables(m)
+    lines += [""] + _figure_lines(drawn, FIGURES_DIR)
+    path = out_dir / REPORT_FILE
+    path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
+    return path
+
+
+def _comparison_rows(ms: Sequence[Mapping[str, object]], runs: Sequence[Run]) -> list[list[object]]:
+    rows: list[list[object]] = []
+    leaders = [r.leader() for r in runs]
+    for axis in ("x", "y", "z", "xyz"):
+        rows.append([f"leader tracking RMSE {axis} [m]"] +
+                    [_get(m, "vehicles", ld.name, "tracking_rmse_m", axis) if ld else None for m, ld in zip(ms, leaders)])
+    rows.append(["formation converged at [s]"] + [_get(m, "formation", "t_converged_s") for m in ms])
+    rows.append(["formation RMSE after convergence [m]"] + [_get(m, "formation", "rmse_after_convergence_m") for m in ms])
+    rows.append(["min team separation [m]"] + [_get(m, "separation", "min_distance_m") for m in ms])
+    rows.append(["min obstacle distance [m]"] + [_get(m, "obstacles", "min_distance_m") for m in ms])
+    for ang in ("phi", "theta"):
+        rows.append([f"peak {ANGLE_SYMBOL[ang]} magnitude over team [rad]"] + [
+            _max([_get(v, "attitude", ang, "peak_rad") for v in (m.get("vehicles") or {}).values() if v.get("role") != "obstacle"])
+            for m in ms])
+    for ch, unit in (("U2", "N²s"), ("U3", "N²s"), ("U4", "N²m²s"), ("rotor", "rad²/s")):
+        label = "∫ΣΩ_cmd² dt" if ch == "rotor" else f"∫{ch}² dt"
+        rows.append([f"team effort {label} [{unit}]"] + [
+            _sum([_get(v, "control_effort", ch) for v in (m.get("vehicles") or {}).values() if v.get("role") != "obstacle"])
+            for m in ms])
+    rows.append(["max disturbance rejection time [s]"] + [
+        _max([d.get("rejection_time_s") for d in (m.get("disturbances") or [])], none_if_any_none=True) for m in ms])
+    return rows
+
+
+def _max(values: Sequence[object], none_if_any_none: bool = False) -> float | None:
+    nums = [float(v) for v in values if isinstance(v, (int, float))]
+    if not nums or (none_if_any_none and len(nums) != len(values)):
+        return None
+    return max(nums)
+
+
+def _sum(values: Sequence[object]) -> float | None:
+    nums = [float(v) for v in values if isinstance(v, (int, float))]
+    return sum(nums) if nums else None
+
+
+def write_comparison(runs: Sequence[Run], out_dir: str | Path, labels: Sequence[str] | None = None,
+                     settings: M.MetricSettings | None = None) -> Path:
+    """Side-by-side report of several runs (e.g. ANFIS vs backstepping on one scenario).
+
+    Writes ``<out_dir>/report.md`` with a metrics table (one column per run) and the comparison
+    figures in ``<out_dir>/figures/``. Returns the report's path.
+    """
+    if len(runs) < 2:
+        raise ValueError(f"a comparison needs at least 2 runs, got {len(runs)}")
+    labels = list(labels) if labels is not None else run_labels(runs)
+    out_dir = Path(out_dir)
+    drawn = F.draw_comparison_figures(runs, labels, out_dir / COMPARISON_DIR)
+    ms = [M.compute_metrics(r, settings) for r in runs]
+    lines = ["# Comparison: " + " vs ".join(labels), ""]
+    lines += [f"- {lab}: `{r.folder}` (scenario {r.name})" for lab, r in zip(labels, runs)]
+    lines += ["", "## Metrics", ""]
+    lines += _table(["metric", *labels], _comparison_rows(ms, runs))
+    lines += [""] + _figure_lines(drawn, COMPARISON_DIR)
+    path = out_dir / REPORT_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
+    return path

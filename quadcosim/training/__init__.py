@@ -1,0 +1,1 @@
+"""Training the ANFIS inner loop on a backstepping teacher (``quadcosim train-anfis``)."""

@@ -1,0 +1,35 @@
+"""Fixtures of the ground-station tests: a vehicle double behind a real GroundLink, a GCS socket."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil picks the MAVLink 2 dialect from this
+
+from collections.abc import Iterator
+
+import pytest
+from pymavlink import mavutil
+
+from gcs_double import KinematicVehicle, VehicleLoop, start_vehicle
+from quadcosim.controller.groundstation.link import GroundLink
+
+
+@pytest.fixture
+def vehicle(port_offset: int) -> Iterator[tuple[GroundLink, KinematicVehicle, VehicleLoop]]:
+    """Vehicle sysid 1 with its GroundLink running under the test's port offset."""
+    link, veh, loop = start_vehicle(1, port_offset)
+    yield link, veh, loop
+    loop.stop()
+    link.close()
+    assert loop.error is None, loop.error
+
+
+@pytest.fixture
+def gcs(port_offset: int) -> Iterator[mavutil.mavfile]:
+    """A pymavlink ground station listening where ground stations listen (14550 + offset)."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14550 + port_offset}", source_system=255,
+                                      source_component=190, dialect="common")
+    yield conn
+    conn.close()
+

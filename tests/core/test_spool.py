@@ -1,0 +1,72 @@
+"""The binary row spool behind the raw telemetry CSVs: same text as formatting each row, and
+recoverable when its writer dies."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadcosim.core import spool
+
+
+def _direct_csv(columns, rows, labels=None):
+    labels = labels or {}
+    out = [",".join(columns)]
+    for r in rows:
+        out.append(",".join(labels[k][int(v)] if k in labels else repr(float(v)) for k, v in enumerate(r)))
+    return "\n".join(out) + "\n"
+
+
+def test_spool_writes_the_same_text_as_formatting_each_row(tmp_path):
+    rng = np.random.default_rng(3)
+    rows = rng.normal(scale=[1e-9, 1.0, 1e6], size=(1100, 3))
+    rows[5, 1] = math.inf
+    rows[6, 2] = -0.0
+    path = tmp_path / "a.csv"
+    sp = spool.RowSpool(path, ("t", "x", "y"), block_rows=100)
+    for r in rows:
+        sp.add((float(r[0]),))
+        sp.add_array(np.ascontiguousarray(r[1:]))
+    assert sp.rows == 1100
+    assert not path.exists()  # the text is written at close
+    sp.close()
+    assert path.read_text() == _direct_csv(("t", "x", "y"), rows)
+    assert not spool.spool_path(path).exists()
+    sp.close()  # idempotent
+
+
+def test_text_columns_take_their_labels(tmp_path):
+    path = tmp_path / "m.csv"
+    sp = spool.RowSpool(path, ("t", "mode"), {1: ("takeoff", "formation")})
+    sp.add((0.0, sp.label_index(1, "takeoff")))
+    sp.add((0.004, sp.label_index(1, "formation")))
+    with pytest.raises(ValueError, match="'mode' takes .*not 'flip'"):
+        sp.label_index(1, "flip")
+    sp.close()
+    assert path.read_text() == "t,mode\n0.0,takeoff\n0.004,formation\n"
+
+
+def test_a_spool_left_by_a_killed_writer_is_recovered_up_to_its_last_block(tmp_path):
+    path = tmp_path / "k.csv"
+    sp = spool.RowSpool(path, ("t", "v"), block_rows=4)
+    for k in range(10):  # blocks of 4 reach the file: rows 0..7; rows 8, 9 are lost with the writer
+        sp.add((k * 0.004, float(k)))
+    sp._spool.close()  # the process dies: no close(), no CSV
+    assert not path.exists() and spool.spool_path(path).exists()
+    # a write cut mid-row leaves a partial row, which is dropped
+    with open(spool.spool_path(path), "ab") as f:
+        f.write(b"\x00" * 5)
+    assert spool.recover(path)
+    lines = path.read_text().splitlines()
+    assert lines[0] == "t,v"
+    assert [float(x.split(",")[1]) for x in lines[1:]] == [float(k) for k in range(8)]
+    assert not spool.recover(path)  # nothing left to recover
+
+
+def test_bad_arguments_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="block_rows"):
+        spool.RowSpool(tmp_path / "b.csv", ("t",), block_rows=0)
+    with pytest.raises(ValueError, match="column 3"):
+        spool.RowSpool(tmp_path / "c.csv", ("t", "m"), {3: ("a",)})

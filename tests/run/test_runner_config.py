@@ -1,0 +1,78 @@
+"""What the runner writes before it starts anything: gateway configs, ports, progress text."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+
+from quadcosim.gateway.config import config_from_mapping
+from quadcosim.run.progress import ProgressBar
+from quadcosim.run.runner import gateway_configs, resolve_offset, traffic_port
+from quadcosim.core.schema.scenario import load_scenario
+
+
+@pytest.mark.parametrize("name", ["paper_scenario1", "paper_scenario2_static", "paper_scenario2_moving",
+                                  "paper_disturbance", "takeoff"])  # fmt: skip
+def test_every_shipped_scenario_gives_valid_gateway_configs(name, scenarios_dir):
+    sc = load_scenario(scenarios_dir / f"{name}.toml")
+    cfgs = [config_from_mapping(m) for m in gateway_configs(sc, 1000, processes=2)]
+    vehicles = [v for c in cfgs for v in c.vehicles]
+    assert [v.instance for v in vehicles] == list(range(len(sc.vehicles)))
+    assert [v.sysid for v in vehicles] == [i + 1 for i in range(len(sc.vehicles))]
+    assert [v.name for v in vehicles] == [v.name for v in sc.vehicles]
+    for c in cfgs:
+        assert c.mode == "lockstep" and c.port_offset == 1000 and c.end_time == sc.duration and c.dt == sc.dt
+        assert c.epoch_usec == round(sc.epoch_unix * 1e6)
+    for v, s in zip(vehicles, sc.vehicles):
+        assert str(v.telemetry) == f"raw/{v.sysid}_{s.name}.plant.csv"
+        assert str(v.tlog) == f"mavlink/{v.sysid}_{s.name}.tlog"
+
+
+def test_start_states_and_disturbances_reach_the_gateway(scenarios_dir):
+    sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
+    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    by_name = {v.name: v for v in cfg.vehicles}
+    assert by_name["follower1"].initial.position == (7.0, 5.0, -10.0)
+    # an obstacle starts hovering at its first waypoint at its altitude
+    assert by_name["oncoming_uav"].initial.position == (160.0, 0.0, -10.0)
+    sc = load_scenario(scenarios_dir / "paper_disturbance.toml")
+    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    ev = {v.name: v.disturbances for v in cfg.vehicles}
+    assert [e.time for e in ev["follower2"]] == [39.0]
+    assert ev["leader"][0].force == (2.0, 2.0, -2.0) and ev["leader"][0].duration == 0.2
+    sc = load_scenario(scenarios_dir / "takeoff.toml")
+    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    assert all(v.initial.position[2] == 0.0 for v in cfg.vehicles)  # on the ground
+
+
+def test_ports_and_offsets(scenarios_dir):
+    sc = load_scenario(scenarios_dir / "paper_scenario1.toml")
+    assert resolve_offset(7, sc) == 7
+    assert resolve_offset("auto", sc) >= 1000
+    with pytest.raises(ValueError, match="port-offset"):
+        resolve_offset(-1, sc)
+    assert traffic_port(100) == 14660
+
+
+def test_progress_line():
+    bar = ProgressBar(60.0, stream=io.StringIO(), width=10, label="s1")
+    line = bar.line(30.0, 2.0)
+    assert line.startswith("s1 [#####.....]")
+    assert "30.00/60.00 s sim" in line and "x  15.0 real time" in line and "ETA     2 s" in line
+    assert "ETA     ? s" in bar.line(0.0, 0.0)  # no speed yet, no estimate
+
+
+def test_progress_speed_is_the_flights_not_the_start_ups():
+    import time
+
+    out = io.StringIO()
+    bar = ProgressBar(60.0, stream=out, width=10, plain_every=0.0)
+    bar.t0 -= 10.0  # ten seconds of start-up went by with no simulated time
+    bar.update(0.0)
+    bar.update(5.0)  # the flight is under way: the speed is measured from here
+    time.sleep(0.2)
+    bar.finish(10.0)
+    speed = float(out.getvalue().splitlines()[-1].split(" x")[1].split()[0])
+    # 5 s simulated in about 0.2 s: ~x25; counting the start-up would give 10 / 10.2 ~ x1
+    assert speed > 5.0
