@@ -5,13 +5,19 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.stamp-install
 SCENARIO ?= scenarios/paper_scenario1.toml
+PIP    := $(BIN)/python -m pip --quiet --disable-pip-version-check
+# pip quiet on success: no version notice, and not setuptools' note that an editable install (a
+# meta path finder, which the package-dir mapping needs) prefers same-named folders of the
+# working directory. Errors and other warnings still show.
+QUIET_EDITABLE := ignore:Editable installation:UserWarning
 
 .PHONY: run test bench fmu clean
 
+$(STAMP): export PYTHONWARNINGS = $(QUIET_EDITABLE)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(PIP) install --upgrade pip
+	$(PIP) install -e '.[test]'
 	touch $(STAMP)
 
 fmu: $(STAMP)
@@ -23,8 +29,9 @@ run: fmu
 test: fmu
 	$(BIN)/python -m pytest -q
 
+bench: export PYTHONWARNINGS = $(QUIET_EDITABLE)
 bench: fmu
-	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
+	$(PIP) install -e '.[test,bench]'
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
 
 clean:

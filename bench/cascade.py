@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--calls", type=int, default=20_000, help="calls per repeat (default 20000)")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
-    from quadcosim.core.link import hil
+    from quadcosim.core.link import framing, messages
     from quadcosim.controller.autopilot.hil_client import HilClient, controls_from_omega, state_from_payload
     from quadcosim.controller.autopilot.cascades import build_cascade
     from quadcosim.controller.autopilot.control_log import ControlLog
@@ -78,14 +78,14 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
 
     home = Home()
-    enc = hil.Encoder(1, 200)
-    sample = hil.StateSample(
+    enc = framing.Encoder(1, 200)
+    sample = messages.StateSample(
         time_usec=12_300_000, quaternion=np.array((0.99, 0.02, -0.04, 0.05)) / np.linalg.norm((0.99, 0.02, -0.04, 0.05)),
         rates=np.array((0.2, -0.1, 0.05)), position=np.array((10.2, -4.9, -9.7)), velocity=np.array((1.4, 0.2, -0.1)),
         accel=np.array((0.0, 0.0, -9.81)), ind_airspeed=1.4, true_airspeed=1.4,
     )  # fmt: skip
-    frame = hil.encode_hil_state_quaternion(enc, sample, home)
-    payload = next(iter(hil.FrameParser().feed(frame))).payload
+    frame = messages.encode_hil_state_quaternion(enc, sample, home)
+    payload = next(iter(framing.FrameParser().feed(frame))).payload
     if payload is not None:
         print(f"state_from_payload (HIL_STATE_QUATERNION -> VehicleState)   {_best(lambda: state_from_payload(payload, home), n, r):6.1f} us")
 

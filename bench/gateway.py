@@ -30,7 +30,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import framing, messages
 
 from quadcosim.core import waiting
 from quadcosim.fmu.build import ensure_fmu
@@ -76,7 +76,7 @@ def round_trip_floor(n: int = 20000) -> float:
     return statistics.median(runs)
 
 
-def _connect_links(ports: list[int], sysids: list[int]) -> list[tuple[socket.socket, hil.FrameParser, hil.Encoder]]:
+def _connect_links(ports: list[int], sysids: list[int]) -> list[tuple[socket.socket, framing.FrameParser, framing.Encoder]]:
     """Connect an autopilot link to each gateway port (retrying until it listens): socket, parser, encoder."""
     links = []
     for port, sysid in zip(ports, sysids):
@@ -87,8 +87,8 @@ def _connect_links(ports: list[int], sysids: list[int]) -> list[tuple[socket.soc
             except OSError:
                 time.sleep(0.01)
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        parser = hil.FrameParser(accept_sysid=sysid, accept_msgids=(hil.MSG_HIL_STATE_QUATERNION,))
-        links.append((s, parser, hil.Encoder(sysid, hil.AUTOPILOT_COMPONENT_ID)))
+        parser = framing.FrameParser(accept_sysid=sysid, accept_msgids=(messages.MSG_HIL_STATE_QUATERNION,))
+        links.append((s, parser, framing.Encoder(sysid, messages.AUTOPILOT_COMPONENT_ID)))
     return links
 
 
@@ -101,7 +101,7 @@ def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
     for fd in socks:
         poller.register(fd, select.POLLIN)
     controls = [omega_frac] * 4
-    unpack_time = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION].unpack_from
+    unpack_time = messages.LAYOUTS[messages.MSG_HIL_STATE_QUATERNION].unpack_from
     while socks:
         for fd, _ in waiting.poll(poller, 1000):
             s = socks[fd]
@@ -114,7 +114,7 @@ def _autopilot(ports: list[int], sysids: list[int], omega_frac: float) -> None:
                 socks.pop(fd).close()
                 continue
             for f in parsers[fd].feed(data):
-                s.sendall(hil.encode_hil_actuator_controls(encs[fd], unpack_time(f.payload)[0], controls))
+                s.sendall(messages.encode_hil_actuator_controls(encs[fd], unpack_time(f.payload)[0], controls))
 
 
 def _config(n_vehicles: int, steps: int, offset: int, first: int = 0, out: str | None = None):
@@ -264,7 +264,7 @@ def _team_autopilot(ports: list[int], sysids: list[int], compute_s: float, omega
     poller = select.poll()
     for s in socks:
         poller.register(s.fileno(), select.POLLIN)
-    unpack_time = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION].unpack_from
+    unpack_time = messages.LAYOUTS[messages.MSG_HIL_STATE_QUATERNION].unpack_from
     controls = [omega_frac] * 4
     pc = time.perf_counter
     waits, steps, sent_at = 0.0, 0, None
@@ -291,7 +291,7 @@ def _team_autopilot(ports: list[int], sysids: list[int], compute_s: float, omega
             while pc() < end:
                 pass
             for k, s in enumerate(socks):
-                s.sendall(hil.encode_hil_actuator_controls(encs[k], stamps[k], controls))
+                s.sendall(messages.encode_hil_actuator_controls(encs[k], stamps[k], controls))
             stamps = [None] * len(socks)
             sent_at = pc()
     result.send((waits, steps))
@@ -319,17 +319,11 @@ def team_wait(fmu, steps: int, telemetry: bool, compute_us: float) -> tuple[floa
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper_scenario1.toml")
     offset = free_offset(len(sc.vehicles))
-    mapping = gateway_configs(sc, offset)[0]
-    g = mapping["gateway"]
-    g["end_time"] = steps * sc.dt
-    g.pop("ready_file", None)
-    g.pop("summary_file", None)
-    g["fmu"] = str(fmu)
-    for v in mapping["vehicle"]:
-        if not telemetry:
-            v.pop("telemetry", None)
-            v.pop("tlog", None)
-    cfg = config_from_mapping(mapping)
+    from quadcosim.core.schema import replace
+
+    (cfg,) = gateway_configs(sc, offset, fmu=Path(fmu))
+    cfg = replace(cfg, end_time=steps * sc.dt, ready_file=None, summary_file=None,
+                  vehicles=cfg.vehicles if telemetry else tuple(replace(v, telemetry=None, tlog=None) for v in cfg.vehicles))
     hover = (0.53 * 9.81 / (4 * 3.13e-5)) ** 0.5 / 600.0
     with tempfile.TemporaryDirectory() as folder:
         gw_mine, gw_theirs = mp.Pipe()

@@ -35,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import framing, messages
 from quadcosim.fmu.build import ensure_fmu
 from quadcosim.gateway.config import config_from_mapping
 from quadcosim.gateway.vehicle import VehicleSim
@@ -50,9 +50,9 @@ def _sim(out: Path, fmu: Path) -> VehicleSim:
 
 def _answers(sim: VehicleSim, steps: int) -> list[bytes]:
     """The autopilot's answer to each step's frames (hover controls), encoded beforehand."""
-    enc = hil.Encoder(sim.sysid, hil.AUTOPILOT_COMPONENT_ID)
+    enc = framing.Encoder(sim.sysid, messages.AUTOPILOT_COMPONENT_ID)
     u = sim.hover_omega / sim.omega_max
-    return [hil.encode_hil_actuator_controls(enc, k * sim.dt_usec, [u, u, u, u]) for k in range(steps)]
+    return [messages.encode_hil_actuator_controls(enc, k * sim.dt_usec, [u, u, u, u]) for k in range(steps)]
 
 
 def run_once(fmu: Path, steps: int) -> float:
@@ -133,10 +133,10 @@ def run_tcp(fmu: Path, n_vehicles: int, steps: int, out: Path, spin_wait: float 
             except OSError:
                 time.sleep(0.01)
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        parser = hil.FrameParser(accept_sysid=v.sysid, accept_msgids=(hil.MSG_HIL_STATE_QUATERNION,))
-        links[s.fileno()] = (s, parser, hil.Encoder(v.sysid, hil.AUTOPILOT_COMPONENT_ID))
+        parser = framing.FrameParser(accept_sysid=v.sysid, accept_msgids=(messages.MSG_HIL_STATE_QUATERNION,))
+        links[s.fileno()] = (s, parser, framing.Encoder(v.sysid, messages.AUTOPILOT_COMPONENT_ID))
     u = [0.35] * 4  # near hover; the flight itself does not matter here
-    t_of = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION].unpack_from
+    t_of = messages.LAYOUTS[messages.MSG_HIL_STATE_QUATERNION].unpack_from
     end_us = steps * 4000
     poller = select.epoll()
     for fd in links:
@@ -160,7 +160,7 @@ def run_tcp(fmu: Path, n_vehicles: int, steps: int, out: Path, spin_wait: float 
                     if finished == n_vehicles:
                         cpu1, wall1 = _cpu_seconds(proc.pid), time.perf_counter()
                     continue
-                s.sendall(hil.encode_hil_actuator_controls(enc, t_us, u))
+                s.sendall(messages.encode_hil_actuator_controls(enc, t_us, u))
     for s, _, _ in links.values():
         s.close()
     proc.join()

@@ -103,6 +103,58 @@ def geodetic_to_ned(lat: float, lon: float, alt: float, home: Home = DEFAULT_HOM
     return math.radians(lat - home.lat) * rn, math.radians(dlon) * re, home.alt - alt
 
 
+class FlatEarth:
+    """The flat-earth conversion about one home with its constants looked up once: the form
+    both ends of the HIL link use on their hot paths (the gateway every step, from the plant's
+    NED position to the lat/lon/alt of ``HIL_STATE_QUATERNION``; the autopilot every step, back).
+
+    :meth:`to_geodetic` and :meth:`to_ned` are :func:`ned_to_geodetic` and
+    :func:`geodetic_to_ned` expression for expression, so they give the same floats to the
+    last bit (the tests check it); they only skip the per-call look-ups of ``home``.
+
+    Parameters
+    ----------
+    home : Home
+        The geodetic origin of NED.
+
+    Examples
+    --------
+    >>> FlatEarth(DEFAULT_HOME).to_geodetic(3.0, -4.0, -10.0) == ned_to_geodetic(3.0, -4.0, -10.0)
+    True
+    """
+
+    __slots__ = ("home", "lat", "lon", "alt", "rn", "re")
+
+    def __init__(self, home: Home = DEFAULT_HOME) -> None:
+        self.home = home
+        self.lat, self.lon, self.alt = home.lat, home.lon, home.alt
+        self.rn, self.re = home.metres_per_rad
+
+    def to_geodetic(self, x: float, y: float, z: float, _degrees=math.degrees) -> tuple[float, float, float]:
+        """NED position [m] → (lat [deg], lon [deg], alt [m AMSL]); :func:`ned_to_geodetic`."""
+        lon = self.lon + _degrees(y / self.re)
+        if not -180.0 <= lon < 180.0:
+            lon = (lon + 180.0) % 360.0 - 180.0
+        return self.lat + _degrees(x / self.rn), lon, self.alt - z
+
+    def to_ned(self, lat: float, lon: float, alt: float, _radians=math.radians) -> tuple[float, float, float]:
+        """(lat [deg], lon [deg], alt [m AMSL]) → NED position [m]; :func:`geodetic_to_ned`."""
+        dlon = (lon - self.lon + 180.0) % 360.0 - 180.0
+        return _radians(lat - self.lat) * self.rn, _radians(dlon) * self.re, self.alt - alt
+
+
+_LAST_FLAT_EARTH = [FlatEarth(DEFAULT_HOME)]
+
+
+def flat_earth(home: Home) -> FlatEarth:
+    """The :class:`FlatEarth` of ``home``, reused while the same ``home`` object is asked for
+    (the last one is kept), for callers that are handed a :class:`Home` every time."""
+    geo = _LAST_FLAT_EARTH[0]
+    if geo.home is not home:
+        geo = _LAST_FLAT_EARTH[0] = FlatEarth(home)
+    return geo
+
+
 def isa_temperature(alt: float) -> float:
     """ISA temperature [K] at geometric altitude ``alt`` [m AMSL] (troposphere, below 11 km)."""
     return ISA_T0 - ISA_LAPSE * alt

@@ -8,7 +8,9 @@ blocks of ``block_rows``) and writes the CSV only in :meth:`RowSpool.close`, aft
 The CSV's bytes are the same as if every row had been formatted at once.
 
 A process killed before it closes leaves its spool behind; :func:`recover` turns it into the
-CSV later (the results merge does so), losing at most the block that was not yet written.
+CSV later (the results merge does so). What the spool has accepted is on disk within
+:data:`FLUSH_PERIOD` of wall time (or one block, whichever comes first), so a killed writer
+loses at most that.
 
 Spool layout: one line of JSON (``header``: the CSV's header line, ``width``: numbers per row,
 ``labels``: for a column that holds text, its values, stored as their index), then rows of
@@ -21,6 +23,7 @@ import json
 import logging
 import os
 import sys
+import time
 from array import array
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -33,6 +36,10 @@ log = logging.getLogger(__name__)
 SUFFIX = ".spool"
 #: rows formatted per write when a spool becomes its CSV
 _FORMAT_CHUNK = 2048
+#: longest wall time [s] complete rows wait in memory before they are written to the spool
+FLUSH_PERIOD = 0.5
+#: rows between two looks at the clock (reading it per row would cost more than the row)
+_CLOCK_EVERY = 64
 
 
 def spool_path(csv_path: str | Path) -> Path:
@@ -79,7 +86,12 @@ class RowSpool:
         self._spool: BinaryIO | None = open(self._spool_path, "wb")  # noqa: SIM115 (closed in close())
         head = {"header": ",".join(self.columns), "width": self.width, "labels": {str(k): v for k, v in self.labels.items()}}
         self._spool.write(json.dumps(head).encode("utf-8") + b"\n")
+        self._spool.flush()
         self._written = 0
+        self._clock_len = _CLOCK_EVERY * self.width  # buffer length at the next look at the clock
+        # the first look at the clock starts the period: the time before the first rows (a
+        # process starting, waiting for its peer) does not count
+        self._flush_at: float | None = None
 
     @property
     def rows(self) -> int:
@@ -104,8 +116,17 @@ class RowSpool:
         """Add numbers (floats) to the row being built; a full block goes to the spool."""
         buf = self._buf
         buf.extend(values)
-        if len(buf) >= self._block_len:
+        n = len(buf)
+        if n >= self._block_len:
             self.write_block()
+        elif n >= self._clock_len:
+            now = time.monotonic()
+            if self._flush_at is None:
+                self._flush_at = now + FLUSH_PERIOD
+            if now >= self._flush_at:
+                self.write_block()
+            else:
+                self._clock_len = n + _CLOCK_EVERY * self.width
 
     def add_array(self, values: np.ndarray) -> None:
         """Add a contiguous float64 array's numbers to the row being built."""
@@ -126,6 +147,8 @@ class RowSpool:
         self._spool.flush()
         del buf[:n]
         self._written += n
+        self._clock_len = len(buf) + _CLOCK_EVERY * self.width
+        self._flush_at = time.monotonic() + FLUSH_PERIOD
 
     def close(self) -> None:
         """Write the CSV from the spool and remove the spool (idempotent)."""

@@ -8,7 +8,7 @@ serialise on a file lock and the finished FMU appears by an atomic rename.
 Example
 -------
 >>> from quadcosim.fmu.build import ensure_fmu
->>> path = ensure_fmu()          # doctest: +SKIP
+>>> path = ensure_fmu()  # builds it first if missing or stale (needs gcc)
 >>> path.name
 'Quadrotor.fmu'
 """

@@ -33,10 +33,19 @@ import logging
 import signal
 import sys
 import threading
-from dataclasses import replace
 from pathlib import Path
 
-from .config import MODES, ConfigError, GatewayConfig, VehicleConfig, config_from_mapping, load_config
+from quadcosim.core import lifeline
+
+from quadcosim.core.schema.common import replace
+from quadcosim.core.schema.gateway import (
+    MODES,
+    ConfigError,
+    GatewayConfig,
+    VehicleConfig,
+    config_from_mapping,
+    load_config,
+)
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +58,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the ``gateway`` arguments."""
     parser.add_argument("--instance", type=int, action="append", metavar="N",
                         help="vehicle instance to serve (repeat for several); with --config, a subset of its vehicles")
-    parser.add_argument("--config", type=Path, metavar="FILE", help="gateway config TOML (schema: quadcosim.gateway.config)")
+    parser.add_argument("--config", type=Path, metavar="FILE", help="gateway config TOML (schema: quadcosim.core.schema.gateway)")
     parser.add_argument("--mode", choices=MODES, help="lockstep (default) or realtime")
     parser.add_argument("--speed", type=float, help="real-time speed factor (sim s per wall s)")
     parser.add_argument("--dt", type=float, help="plant step [s] (default 0.004)")
@@ -176,6 +185,7 @@ def run_gateway(config: GatewayConfig | str | Path, print_ready: bool = False, s
 
 def main(args: argparse.Namespace) -> int:
     """Entry of ``quadcosim gateway``."""
+    lifeline.follow_parent()  # started by a run: end with it
     try:
         cfg = config_from_args(args)
     except ConfigError as exc:

@@ -12,11 +12,15 @@ instance is never re-instantiated.
 
 Example
 -------
->>> from quadcosim.fmu.build import ensure_fmu            # doctest: +SKIP
->>> with Plant(ensure_fmu(), {"z0": -1.0}) as plant:       # doctest: +SKIP
+>>> import math
+>>> from quadcosim.fmu.build import ensure_fmu
+>>> hover = math.sqrt(0.53 * 9.81 / (4 * 3.13e-5))  # rad/s: 4·b·Ω² = m·g (the OS4 defaults)
+>>> with Plant(ensure_fmu(), {"z0": -1.0, "omega0": hover}) as plant:
 ...     plant.set_rotor_commands([hover] * 4)
-...     plant.step(0.004)
-...     plant.output("z")
+...     for _ in range(250):
+...         plant.step(0.004)
+...     round(plant.time, 9), round(plant.output("z"), 9)
+(1.0, -1.0)
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import numpy as np
 
 import fmpy
 from fmpy import fmi2
+from fmpy.fmi1 import FMICallException  # fmpy raises it for FMI 2 calls too (it lives in fmi1)
 from fmpy.logging import addLoggerProxy
 
 log = logging.getLogger(__name__)
@@ -292,7 +297,7 @@ class Plant:
     def _guard(self, function: str, call):  # noqa: ANN001, ANN202
         try:
             return call()
-        except fmi2.FMICallException as exc:
+        except FMICallException as exc:
             raise self._fail(function, exc.status) from None
         except Exception as exc:  # fmpy raises a bare Exception when instantiation returns NULL
             reason = "; ".join(self._messages[-5:])

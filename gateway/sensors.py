@@ -25,12 +25,13 @@ Models (frames: body FRD, world NED):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import messages
 from quadcosim.core.geo import MAG_FIELD_NED, Home, isa_density, isa_pressure, isa_temperature, ned_to_geodetic, pressure_altitude
+
+from quadcosim.core.schema.gateway import SensorConfig  # the models' settings, declared once in the schema
 
 from .plant import OUTPUT_INDEX
 
@@ -38,54 +39,6 @@ Vec3 = tuple[float, float, float]
 
 #: Geomagnetic field near the default home, NED [T] (quadcosim.core.geo.MAG_FIELD_NED).
 MAG_FIELD_ZURICH: Vec3 = MAG_FIELD_NED
-
-
-@dataclass(frozen=True)
-class SensorConfig:
-    """Sensor model settings (SI; standard deviations per sample; rates in Hz of sim time).
-
-    Attributes
-    ----------
-    noise : bool
-        Add the Gaussian noise below (off by default).
-    accel_std [m/s²], gyro_std [rad/s], mag_std [T], baro_std [Pa] : float
-        Noise of each component of each reading.
-    gps_h_std, gps_v_std [m], gps_vel_std [m/s] : float
-        GPS horizontal / vertical position noise and velocity noise.
-    accel_bias [m/s²], gyro_bias [rad/s], mag_bias [T] : (3,) body FRD
-        Constant biases (always applied).
-    baro_bias : float
-        Constant pressure bias [Pa].
-    imu_rate, mag_rate, baro_rate, gps_rate : float
-        Update rates [Hz]; a rate at or above the step rate updates every step.
-    gps_eph, gps_epv : float
-        Reported dilutions of precision [-].
-    gps_satellites : int-like float
-        Reported satellites in view.
-    mag_field : (3,)
-        Local geomagnetic field, NED [T].
-    """
-
-    noise: bool = False
-    accel_std: float = 0.05
-    gyro_std: float = 0.005
-    mag_std: float = 5e-7
-    baro_std: float = 1.0
-    gps_h_std: float = 0.3
-    gps_v_std: float = 0.5
-    gps_vel_std: float = 0.05
-    accel_bias: Vec3 = (0.0, 0.0, 0.0)
-    gyro_bias: Vec3 = (0.0, 0.0, 0.0)
-    mag_bias: Vec3 = (0.0, 0.0, 0.0)
-    baro_bias: float = 0.0
-    imu_rate: float = 250.0
-    mag_rate: float = 100.0
-    baro_rate: float = 50.0
-    gps_rate: float = 10.0
-    gps_eph: float = 1.0
-    gps_epv: float = 1.0
-    gps_satellites: float = 10.0
-    mag_field: Vec3 = MAG_FIELD_ZURICH
 
 
 class _Schedule:
@@ -164,7 +117,7 @@ class SensorModel:
         if type(out) is not list:
             out = [float(x) for x in out]  # the gateway passes a list of floats already
         if self._imu.due(time_usec):
-            fields |= hil.FIELDS_ACCEL | hil.FIELDS_GYRO
+            fields |= messages.FIELDS_ACCEL | messages.FIELDS_GYRO
             ab, gb = cfg.accel_bias, cfg.gyro_bias
             v[0] = out[_AX] + ab[0]
             v[1] = out[_AY] + ab[1]
@@ -178,7 +131,7 @@ class SensorModel:
                     v[k] += cfg.accel_std * n[k]
                     v[3 + k] += cfg.gyro_std * n[3 + k]
         if self._mag.due(time_usec):
-            fields |= hil.FIELDS_MAG
+            fields |= messages.FIELDS_MAG
             bn, be, bd = cfg.mag_field
             qw, qx, qy, qz = out[_QW], out[_QX], out[_QY], out[_QZ]
             # B_body = Rᵀ·B_ned, R the body→NED rotation of q (rows of Rᵀ are R's columns).
@@ -193,7 +146,7 @@ class SensorModel:
                 for k in range(3):
                     v[6 + k] += cfg.mag_std * n[k]
         if self._baro.due(time_usec):
-            fields |= hil.FIELDS_BARO | hil.FIELDS_DIFF_PRESSURE
+            fields |= messages.FIELDS_BARO | messages.FIELDS_DIFF_PRESSURE
             alt = self.home.alt - out[_POS[2]]
             p = isa_pressure(alt) + cfg.baro_bias
             if noise:
@@ -210,7 +163,7 @@ class SensorModel:
             v[10] = 0.5 * isa_density(alt) * u * u if u > 0.0 else 0.0
         return v, fields
 
-    def gps(self, time_usec: int, out: np.ndarray) -> hil.GpsSample | None:
+    def gps(self, time_usec: int, out: np.ndarray) -> messages.GpsSample | None:
         """HIL_GPS content for this step, or None when no GPS reading is due."""
         if not self._gps.due(time_usec):
             return None
@@ -228,7 +181,7 @@ class SensorModel:
         lat, lon, alt = ned_to_geodetic(x, y, z, self.home)
         speed = math.hypot(vn, ve)
         cog = math.atan2(ve, vn) % (2 * math.pi) if speed > 0.05 else float("nan")
-        return hil.GpsSample(
+        return messages.GpsSample(
             time_usec=time_usec,
             lat=lat,
             lon=lon,

@@ -63,6 +63,11 @@ _POLL_CAP = 0.1  # s: longest poll, so a stop request is seen promptly
 _CHECK_PERIOD = 0.005  # s wall: lockstep re-sends and time-outs are checked this often at most
 _RECV_SIZE = 1 << 16
 _CLOSE_DRAIN = 1.0  # s wall: at exit, wait this long at most for autopilots to close their end
+#: A vehicle keeps its autopilot: a connection arriving while one is attached is refused once
+#: the attached one has sent a valid message, else held (at most _MAX_HELD) until the attached
+#: one closes or has stayed silent for _SILENT_AFTER wall seconds since it connected.
+_MAX_HELD = 4
+_SILENT_AFTER = 1.0  # s wall
 
 
 class GatewayError(RuntimeError):
@@ -77,7 +82,8 @@ class _Link:
     """One vehicle's socket state."""
 
     __slots__ = ("sim", "listener", "client", "outbox", "last_send", "last_progress", "connected_once", "done", "sent_step",
-                 "dropped_sends", "end_step")  # fmt: skip
+                 "dropped_sends", "end_step", "held", "client_since", "client_valid0", "refused_connections",
+                 "held_connections", "silent_dropped")  # fmt: skip
 
     def __init__(self, sim: VehicleSim, listener: socket.socket, end_time: float | None) -> None:
         self.sim = sim
@@ -92,6 +98,23 @@ class _Link:
         self.done = False
         self.sent_step = -1
         self.dropped_sends = 0
+        #: connections waiting while the attached autopilot has not yet proved itself
+        self.held: list[tuple[socket.socket, tuple]] = []
+        self.client_since = 0.0
+        self.client_valid0 = 0
+        self.refused_connections = 0
+        self.held_connections = 0
+        self.silent_dropped = 0
+
+    def valid_messages(self) -> int:
+        """How many valid messages the vehicle has received from autopilots so far."""
+        c = self.sim.counters
+        return (c["actuator_accepted"] + c["heartbeats_received"] + c["stale_answers"] + c["future_answers"]
+                + c["duplicate_answers"])  # fmt: skip
+
+    def client_answered(self) -> bool:
+        """Whether the attached autopilot has sent a valid message since it connected."""
+        return self.valid_messages() > self.client_valid0
 
 
 def end_step(end_time: float | None, dt: float, dt_usec: int) -> int | None:
@@ -124,7 +147,7 @@ def _listen(host: str, port: int) -> socket.socket:
         s.close()
         hint = " (another gateway or run is using it; choose another --port-offset)" if exc.errno == errno.EADDRINUSE else ""
         raise GatewayError(f"cannot listen on {host}:{port}: {exc.strerror}{hint}") from exc
-    s.listen(4)
+    s.listen(64)  # a burst of stray connections is accepted (and refused) instead of filling the backlog
     s.setblocking(False)
     return s
 
@@ -195,6 +218,7 @@ class _Server:
         link.last_progress = time.monotonic()
         if not link.done:
             log.warning("%s: autopilot %s at t = %.3f s; waiting for a new one", link.sim.label, why, link.sim.t)
+        self._promote_held(link)
 
     def _accept(self, link: _Link) -> None:
         try:
@@ -202,13 +226,51 @@ class _Server:
         except (BlockingIOError, InterruptedError):
             return
         if link.client is not None:
-            self._drop_client(link, "replaced by a new connection")
+            # the vehicle keeps its autopilot: a stray or second connection never replaces it
+            if link.client_answered() or len(link.held) >= _MAX_HELD:
+                sock.close()
+                link.refused_connections += 1
+                link.sim.warn("refused", f"refused a connection from {addr[0]}:{addr[1]}: the vehicle has its autopilot")
+            else:
+                link.held.append((sock, addr))
+                link.held_connections += 1
+            return
+        self._attach(link, sock, addr)
+
+    def _promote_held(self, link: _Link) -> None:
+        """Attach the first held connection that is still open (after the attached one went)."""
+        while link.held and link.client is None:
+            sock, addr = link.held.pop(0)
+            try:
+                sock.setblocking(False)
+                closed = sock.recv(1, socket.MSG_PEEK) == b""
+            except (BlockingIOError, InterruptedError):
+                closed = False
+            except OSError:
+                closed = True
+            if closed:
+                sock.close()
+                continue
+            self._attach(link, sock, addr)
+
+    def _drop_silent(self, now: float) -> None:
+        """Drop an attached autopilot that has stayed silent while another connection waits."""
+        for link in self.links:
+            if link.held and link.client is not None and not link.client_answered() \
+                    and now - link.client_since > _SILENT_AFTER:
+                link.silent_dropped += 1
+                self._drop_client(link, f"silent for {_SILENT_AFTER:g} s while another connection waits")
+
+    def _attach(self, link: _Link, sock: socket.socket, addr: tuple) -> None:
+        """Make ``sock`` the vehicle's autopilot connection and start serving it."""
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.setblocking(False)
         link.client = sock
         link.connected_once = True
         link.sim.counters["connections"] += 1
         link.last_progress = time.monotonic()
+        link.client_since = link.last_progress
+        link.client_valid0 = link.valid_messages()
         self._register(sock, "client", link, select.POLLIN)
         log.info("%s: autopilot connected from %s:%d", link.sim.label, *addr)
         if link.done:
@@ -390,6 +452,7 @@ class _Server:
     def _lockstep_timeouts(self) -> None:
         cfg = self.config
         now = time.monotonic()
+        self._drop_silent(now)
         for link in self.links:
             if link.done:
                 continue
@@ -430,6 +493,7 @@ class _Server:
                     self._dispatch_other(*entry)
                 else:
                     self._read(entry[1], time.monotonic())
+            self._drop_silent(time.monotonic())
             if cfg.connect_timeout > 0 and time.monotonic() - self.started > cfg.connect_timeout:
                 missing = [link.sim.label for link in self.links if not link.connected_once]
                 raise AutopilotTimeout(f"no autopilot connected within connect_timeout = {cfg.connect_timeout:g} s: {', '.join(missing)}")
@@ -466,6 +530,7 @@ class _Server:
                 if link is not None:
                     self._read(link, time.monotonic())
             now = time.monotonic()
+            self._drop_silent(now)
             if paused or ctl.version != version or now < deadline:
                 continue
             for link in self.links:
@@ -505,6 +570,9 @@ class _Server:
         for link in self.links:
             s = link.sim.summary()
             s["counters"]["dropped_sends"] = link.dropped_sends
+            s["counters"]["refused_connections"] = link.refused_connections
+            s["counters"]["held_connections"] = link.held_connections
+            s["counters"]["silent_dropped"] = link.silent_dropped
             out.append(s)
         return {"mode": self.config.mode, "vehicles": out}
 
@@ -526,6 +594,9 @@ class _Server:
         """
         draining: dict[int, socket.socket] = {}
         for link in self.links:
+            for held, _addr in link.held:
+                held.close()
+            link.held.clear()
             sock, link.client = link.client, None
             if sock is None:
                 continue

@@ -25,7 +25,21 @@ from pathlib import Path
 
 import numpy as np
 
-from quadcosim.core.link import hil
+from quadcosim.core.link.framing import Encoder, FrameParser, fast_path, single_frame
+from quadcosim.core.link.messages import (
+    MODE_FLAG_SAFETY_ARMED,
+    MSG_HEARTBEAT,
+    MSG_HIL_ACTUATOR_CONTROLS,
+    SIMULATOR_COMPONENT_ID,
+    SIMULATOR_HEARTBEAT,
+    Heartbeat,
+    actuator_quad_reader,
+    decode_heartbeat,
+    decode_hil_actuator_quad,
+    encode_heartbeat,
+    encode_hil_gps,
+    encode_hil_sensor_values,
+)
 from quadcosim.core.spool import RowSpool
 from quadcosim.core.vehicle import load_vehicle
 
@@ -35,7 +49,7 @@ from .plant import OUTPUT_NAMES, Plant
 from .sensors import SensorModel
 
 from .tlog import TlogWriter
-from .wire import ActuatorReader, FrameEncoder, single_actuator_frame
+from .wire import FrameEncoder
 
 log = logging.getLogger(__name__)
 
@@ -115,12 +129,13 @@ class VehicleSim:
         self._constant_wind = self.wind.value if self.wind.constant else None  # NED [m/s]
         self._has_disturbances = self.disturbances.active_any
 
-        self.encoder = hil.Encoder(vehicle.sysid, hil.SIMULATOR_COMPONENT_ID)
+        self.encoder = Encoder(vehicle.sysid, SIMULATOR_COMPONENT_ID)
         self._wire = FrameEncoder(self.encoder, self.home)
-        self._reader = ActuatorReader(vehicle.sysid)
-        self.parser = hil.FrameParser(
-            accept_sysid=vehicle.sysid, accept_msgids=(hil.MSG_HIL_ACTUATOR_CONTROLS, hil.MSG_HEARTBEAT)
-        )
+        accepted = (MSG_HIL_ACTUATOR_CONTROLS, MSG_HEARTBEAT)
+        self.parser = FrameParser(accept_sysid=vehicle.sysid, accept_msgids=accepted)
+        # what the parser would deliver of the usual chunks, without it (see receive)
+        self._read_answer = actuator_quad_reader(vehicle.sysid).read
+        self._fast = fast_path(vehicle.sysid, accepted)
         self.tlog = TlogWriter(vehicle.tlog, config.epoch_usec) if vehicle.tlog else None
         self._csv = RowSpool(vehicle.telemetry, TELEMETRY_COLUMNS, block_rows=TELEMETRY_BATCH) if vehicle.telemetry else None
         self._csv_every = vehicle.telemetry_every
@@ -135,7 +150,7 @@ class VehicleSim:
         self.last_frames = b""
         self.last_command_wall = time.monotonic()
         self.motors_cut = False
-        self.autopilot_heartbeat: hil.Heartbeat | None = None
+        self.autopilot_heartbeat: Heartbeat | None = None
         self._hb_schedule = max(1, int(round(1e6 / config.heartbeat_rate)))
         self._hb_last = -1
         self._state_every = config.state_every
@@ -172,17 +187,18 @@ class VehicleSim:
         sensors = self.sensors
         wind = self._constant_wind if self._constant_wind is not None else self.wind.value
         values, fields = sensors.sensor_values(t_us, out, wind)
+        sensor = encode_hil_sensor_values(self.encoder, t_us, values, fields)  # the models' values as they go
         if k % self._state_every == 0:
-            frames = [wire.sensor(t_us, values, fields), wire.state(t_us, out)]
+            frames = [sensor, wire.state(t_us, out)]
         else:
-            frames = [wire.sensor(t_us, values, fields)]
+            frames = [sensor]
         gps = sensors.gps(t_us, out)
         if gps is not None:
-            frames.append(hil.encode_hil_gps(self.encoder, gps))
+            frames.append(encode_hil_gps(self.encoder, gps))
         hb = t_us // self._hb_schedule
         if hb != self._hb_last:
             self._hb_last = hb
-            frames.append(hil.encode_heartbeat(self.encoder, hil.SIMULATOR_HEARTBEAT))
+            frames.append(encode_heartbeat(self.encoder, SIMULATOR_HEARTBEAT))
         if self.tlog is not None:
             self.tlog.write_many(t_us, frames)
         data = b"".join(frames)
@@ -204,76 +220,66 @@ class VehicleSim:
 
         In lockstep, an answer to the current sensor frame sets :attr:`answered`; in real time
         every valid answer replaces the command. ``now`` is the wall-clock time (monotonic [s]).
+
+        A chunk that is exactly one valid frame (the usual answer, each step) skips the
+        resynchronising parser, counted as the parser counts it; every frame, however it was
+        read, is then handled by the same code (:meth:`_on_frame`, :meth:`_on_answer`).
         """
-        c = self.counters
-        c["bytes_in"] += len(data)
-        if self.parser.buffered:
-            self._receive_general(data, now)
-            return
-        quad = self._reader.quad(data)
-        if quad is None:
-            self._receive_general(data, now)
-            return
-        # Exactly one full, valid answer: the parser would have counted it and handed it on.
-        self.parser.counters.frames += 1
-        k = self.step_index
+        self.counters["bytes_in"] += len(data)
+        parser = self.parser
+        if not parser.pending:
+            answer = self._read_answer(data)  # one full-length HIL_ACTUATOR_CONTROLS, unpacked
+            if answer is not None:
+                parser.counters.frames += 1
+                if self.tlog is not None:
+                    self.tlog.write(self.step_index * self.dt_usec, data)
+                self._on_answer(answer, now)
+                return
+            one = single_frame(data, self._fast)
+            if one is not None:
+                parser.counters.frames += 1
+                self._on_frame(one[0], one[1], data, now)
+                return
+        for frame in parser.feed(data):
+            self._on_frame(frame.msgid, frame.payload, frame.raw, now)
+
+    def _on_frame(self, msgid: int, payload: bytes, raw: bytes, now: float | None) -> None:
+        """One accepted frame (zero-padded ``payload``, ``raw`` as received) from the autopilot."""
         if self.tlog is not None:
-            self.tlog.write(k * self.dt_usec, data)
-        t_us, u0, u1, u2, u3, mode = quad
-        if (
-            mode & hil.MODE_FLAG_SAFETY_ARMED
-            and 0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0  # NaN fails too
-            and not (self.lockstep and (t_us != k * self.dt_usec or self.answered))
-        ):  # fmt: skip
-            # The usual answer: armed, in range, current. What _on_actuator would do, inline.
-            c["actuator_received"] += 1
-            c["actuator_accepted"] += 1
+            self.tlog.write(self.time_usec, raw)
+        if msgid == MSG_HIL_ACTUATOR_CONTROLS:
+            self._on_answer(decode_hil_actuator_quad(payload), now)
+        else:  # heartbeat
+            self.counters["heartbeats_received"] += 1
+            self.autopilot_heartbeat = decode_heartbeat(payload)
+
+    def _on_answer(self, answer: tuple[int, float, float, float, float, int], now: float | None) -> None:
+        """Apply an answer ``(time_usec [µs], controls 0..3 [-], mode)``: the one place answers
+        are checked (lockstep time stamp, armed, controls in range), clamped and applied."""
+        t_us, u0, u1, u2, u3, mode = answer
+        c = self.counters
+        c["actuator_received"] += 1
+        if self.lockstep:
+            t_now = self.step_index * self.dt_usec
+            if t_us != t_now or self.answered:
+                if t_us < t_now:
+                    c["stale_answers"] += 1
+                elif t_us > t_now:
+                    c["future_answers"] += 1
+                    self.warn("future", "answer stamped %d µs is ahead of the sensor frame %d µs; ignored", t_us, t_now)
+                else:
+                    c["duplicate_answers"] += 1
+                return
+        if not mode & MODE_FLAG_SAFETY_ARMED:
+            c["disarmed_answers"] += 1
+            self.command = [0.0, 0.0, 0.0, 0.0]
+        elif 0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0:  # NaN fails too
             good = self._good_controls
             good[0], good[1], good[2], good[3] = u0, u1, u2, u3
             w = self.omega_max
             self.command = [u0 * w, u1 * w, u2 * w, u3 * w]
-            self.answered = True
-            self.last_command_wall = time.monotonic() if now is None else now
-            if self.motors_cut:
-                self._motors_resumed()
-            return
-        self._on_actuator(hil.decode_hil_actuator_controls(data[10:-2]), now)
-
-    def _receive_general(self, data: bytes, now: float | None) -> None:
-        """Every other chunk: one answer not of full length, several frames, garbage, heartbeats."""
-        parser = self.parser
-        if not parser.buffered:
-            payload = single_actuator_frame(data, self.sysid)
-            if payload is not None:  # exactly one answer; same counts as the parser's
-                parser.counters.frames += 1
-                if self.tlog is not None:
-                    self.tlog.write(self.time_usec, data)
-                self._on_actuator(hil.decode_hil_actuator_controls(payload), now)
-                return
-        for frame in parser.feed(data):
-            if self.tlog is not None:
-                self.tlog.write(self.time_usec, frame.raw)
-            if frame.msgid == hil.MSG_HIL_ACTUATOR_CONTROLS:
-                self._on_actuator(hil.decode_hil_actuator_controls(frame.payload), now)
-            else:  # heartbeat
-                self.counters["heartbeats_received"] += 1
-                self.autopilot_heartbeat = hil.decode_heartbeat(frame.payload)
-
-    def _on_actuator(self, msg: hil.ActuatorControls, now: float | None) -> None:
-        c = self.counters
-        c["actuator_received"] += 1
-        if self.lockstep:
-            if msg.time_usec < self.time_usec:
-                c["stale_answers"] += 1
-                return
-            if msg.time_usec > self.time_usec:
-                c["future_answers"] += 1
-                self.warn("future", "answer stamped %d µs is ahead of the sensor frame %d µs; ignored", msg.time_usec, self.time_usec)
-                return
-            if self.answered:
-                c["duplicate_answers"] += 1
-                return
-        self._set_controls(msg)
+        else:
+            self._clamp_controls((u0, u1, u2, u3))
         c["actuator_accepted"] += 1
         self.answered = True
         self.last_command_wall = time.monotonic() if now is None else now
@@ -284,22 +290,12 @@ class VehicleSim:
         self.motors_cut = False
         log.warning("%s: actuator controls again at t = %.3f s: motors resumed", self.label, self.t)
 
-    def _set_controls(self, msg: hil.ActuatorControls) -> None:
+    def _clamp_controls(self, controls: tuple[float, float, float, float]) -> None:
+        """Command the rotors from controls of which one at least is out of [0, 1] or not finite."""
         good = self._good_controls
-        if not msg.mode & hil.MODE_FLAG_SAFETY_ARMED:
-            self.counters["disarmed_answers"] += 1
-            self.command = [0.0, 0.0, 0.0, 0.0]
-            return
-        controls = msg.controls
-        u0, u1, u2, u3 = controls[0], controls[1], controls[2], controls[3]
-        if 0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0:  # NaN fails too
-            good[0], good[1], good[2], good[3] = u0, u1, u2, u3
-            w = self.omega_max
-            self.command = [u0 * w, u1 * w, u2 * w, u3 * w]
-            return
         cmd = [0.0, 0.0, 0.0, 0.0]
         for k in range(4):
-            u = msg.controls[k]
+            u = controls[k]
             if not math.isfinite(u):
                 self.counters["controls_nonfinite"] += 1
                 self.warn("nonfinite", "control %d is %r at t = %.3f s; holding its last good value %.4f", k, u, self.t, good[k])

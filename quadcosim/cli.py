@@ -19,6 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "gateway": ("quadcosim.gateway.cli", "run simulated vehicles (MAVLink HIL simulator side)"),
     "run": ("quadcosim.run.cli", "fly a scenario end to end and write its results folder"),
     "validate": ("quadcosim.validate_cli", "check a scenario file without flying"),
+    "schema": ("quadcosim.schema_cli", "write the JSON Schema of a scenario file (for editors) or the README's key tables"),
     "report": ("quadcosim.results.cli", "re-draw or compare finished runs"),
     "train-anfis": ("quadcosim.training.cli", "train the ANFIS attitude controller"),
 }

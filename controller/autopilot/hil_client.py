@@ -4,7 +4,7 @@
 ``127.0.0.1:4560 + i + offset``), retrying until it listens, and speaks PX4's side of the
 simulator interface (DESIGN.md, "MAVLink"):
 
-- it reads without blocking into :class:`quadcosim.core.link.hil.FrameParser`, which drops garbage
+- it reads without blocking into :class:`quadcosim.core.link.framing.FrameParser`, which drops garbage
   (counted) and resynchronises;
 - it exposes the latest decoded state as a :class:`~quadcosim.controller.laws.types.VehicleState`
   (ground truth from ``HIL_STATE_QUATERNION``, as the paper assumes full state) together with
@@ -36,8 +36,18 @@ from collections.abc import Sequence
 
 import numpy as np
 from quadcosim.controller.laws.types import VehicleState
-from quadcosim.core.geo import Home
-from quadcosim.core.link import hil
+from quadcosim.core.geo import FlatEarth, Home, flat_earth
+from quadcosim.core.link import framing, messages
+from quadcosim.core.link.messages import (
+    MSG_HEARTBEAT,
+    MSG_HIL_GPS,
+    MSG_HIL_SENSOR,
+    MSG_HIL_STATE_QUATERNION,
+    decode_hil_gps,
+    decode_hil_sensor,
+    decode_hil_state_values,
+    encode_hil_actuator_quad,
+)
 
 log = logging.getLogger(__name__)
 
@@ -46,34 +56,25 @@ HEARTBEAT_PERIOD_USEC = 1_000_000
 
 
 _U64 = struct.Struct("<Q")
-_STATE = hil.LAYOUTS[hil.MSG_HIL_STATE_QUATERNION]
-_ACTUATORS = hil.LAYOUTS[hil.MSG_HIL_ACTUATOR_CONTROLS]
-_TWELVE_ZEROS = (0.0,) * 12
 
 
-def state_values(payload: bytes, home: Home) -> tuple[float, ...]:
+def state_values(payload: bytes, home: Home | FlatEarth) -> tuple[float, ...]:
     """``(t [s], x, y, z [m NED], vx, vy, vz [m/s], φ, θ, ψ [rad], p, q, r [rad/s])`` of a
-    (zero-padded) ``HIL_STATE_QUATERNION`` payload, as plain floats (``VehicleState.values``)."""
-    v = _STATE.unpack(payload)
-    lat, lon, alt = v[8] * 1e-7, v[9] * 1e-7, v[10] * 1e-3
-    # quadcosim.core.geo.geodetic_to_ned, expression for expression (same numbers)
-    rn, re = home.metres_per_rad
-    dlon = (lon - home.lon + 180.0) % 360.0 - 180.0
-    phi, theta, psi = hil.euler_of_quaternion(v[1], v[2], v[3], v[4])
-    return (v[0] * 1e-6, math.radians(lat - home.lat) * rn, math.radians(dlon) * re, home.alt - alt,
-            v[11] * 0.01, v[12] * 0.01, v[13] * 0.01, phi, theta, psi, v[5], v[6], v[7])  # fmt: skip
+    (zero-padded) ``HIL_STATE_QUATERNION`` payload, as plain floats (``VehicleState.values``):
+    :func:`quadcosim.core.link.messages.decode_hil_state_values` about ``home``."""
+    return decode_hil_state_values(payload, home if type(home) is FlatEarth else flat_earth(home))
 
 
-def state_from_payload(payload: bytes, home: Home) -> VehicleState:
+def state_from_payload(payload: bytes, home: Home | FlatEarth) -> VehicleState:
     """The :class:`VehicleState` of a (zero-padded) ``HIL_STATE_QUATERNION`` payload.
 
-    The same values as ``state_of_sample(hil.decode_hil_state_quaternion(payload, home))``
+    The same values as ``state_of_sample(messages.decode_hil_state_quaternion(payload, home))``
     (tests check it), decoded in one pass because it runs every step for every vehicle.
     """
     return VehicleState.from_values(state_values(payload, home))
 
 
-def state_of_sample(sample: hil.StateSample) -> VehicleState:
+def state_of_sample(sample: messages.StateSample) -> VehicleState:
     """A decoded ``HIL_STATE_QUATERNION`` as the laws' :class:`VehicleState` (SI, NED, ZYX)."""
     return VehicleState(t=sample.t, position=sample.position, velocity=sample.velocity, euler=sample.euler,
                         rates=sample.rates)
@@ -151,12 +152,13 @@ class HilClient:
         self.port = int(port)
         self.host = host
         self.home = home if home is not None else Home()
+        self._geo = FlatEarth(self.home)
         self.name = name or f"sysid {sysid}"
         self.sock: socket.socket | None = None
-        self.encoder = hil.Encoder(self.sysid, hil.AUTOPILOT_COMPONENT_ID)
-        accept = (hil.MSG_HIL_SENSOR, hil.MSG_HIL_STATE_QUATERNION, hil.MSG_HIL_GPS, hil.MSG_HEARTBEAT)
-        self.parser = hil.FrameParser(accept_sysid=self.sysid, accept_msgids=accept)
-        self._fast = hil.fast_path(self.sysid, accept)
+        self.encoder = framing.Encoder(self.sysid, messages.AUTOPILOT_COMPONENT_ID)
+        accept = (MSG_HIL_SENSOR, MSG_HIL_STATE_QUATERNION, MSG_HIL_GPS, MSG_HEARTBEAT)
+        self.parser = framing.FrameParser(accept_sysid=self.sysid, accept_msgids=accept)
+        self._fast = framing.fast_path(self.sysid, accept)
         self.closed = False
         #: time_usec of the latest complete frame set (-1: none yet)
         self.time_usec = -1
@@ -260,21 +262,21 @@ class HilClient:
 
     def feed(self, data: bytes) -> bool:
         """Decode bytes from the gateway (no socket); True when a frame set became complete."""
-        frames = hil.whole_frames(data, self._fast) if not self.parser.buffered else None
+        frames = framing.whole_frames(data, self._fast) if not self.parser.pending else None
         if frames is None:
             frames = [(f.msgid, f.payload) for f in self.parser.feed(data)]
         else:
             self.parser.counters.frames += len(frames)  # counted as the parser counts them
         got = False
         for mid, payload in frames:
-            if mid == hil.MSG_HIL_SENSOR:
+            if mid == MSG_HIL_SENSOR:
                 # only the stamp is needed every step; the rest is decoded on demand (.sensor)
                 self._sensor_payload = payload
                 self._sensor_usec = _U64.unpack_from(payload)[0]
-            elif mid == hil.MSG_HIL_STATE_QUATERNION:
+            elif mid == MSG_HIL_STATE_QUATERNION:
                 self._state_payload = payload
                 self._state_usec = _U64.unpack_from(payload)[0]
-            elif mid == hil.MSG_HIL_GPS:
+            elif mid == MSG_HIL_GPS:
                 self._gps_payload = payload
                 if self.estimator is not None:
                     self._gps_pending = payload
@@ -294,7 +296,7 @@ class HilClient:
                     got = True
                 elif t_us > self.time_usec:
                     self.time_usec = t_us
-                    self.values = state_values(self._state_payload, self.home)
+                    self.values = decode_hil_state_values(self._state_payload, self._geo)
                     if self.estimator is not None:
                         self.values = self._estimate(self.values)
                     self._state = None
@@ -306,9 +308,9 @@ class HilClient:
         """Fuse the pending GPS fix and this set's sensor sample; the estimate once it has one."""
         est = self.estimator
         if self._gps_pending is not None:
-            est.update_gps(hil.decode_hil_gps(self._gps_pending))
+            est.update_gps(decode_hil_gps(self._gps_pending))
             self._gps_pending = None
-        est.update_sensor(hil.decode_hil_sensor(self._sensor_payload))
+        est.update_sensor(decode_hil_sensor(self._sensor_payload))
         return est.values() if est.initialised else truth
 
     @property
@@ -319,19 +321,19 @@ class HilClient:
         return self._state
 
     @property
-    def sample(self) -> hil.StateSample | None:
+    def sample(self) -> messages.StateSample | None:
         """The latest ``HIL_STATE_QUATERNION`` in SI (ground truth)."""
-        return hil.decode_hil_state_quaternion(self._state_payload, self.home) if self._state_payload else None
+        return messages.decode_hil_state_quaternion(self._state_payload, self.home) if self._state_payload else None
 
     @property
-    def sensor(self) -> hil.SensorSample | None:
+    def sensor(self) -> messages.SensorSample | None:
         """The latest ``HIL_SENSOR`` in SI."""
-        return hil.decode_hil_sensor(self._sensor_payload) if self._sensor_payload else None
+        return decode_hil_sensor(self._sensor_payload) if self._sensor_payload else None
 
     @property
-    def gps(self) -> hil.GpsSample | None:
+    def gps(self) -> messages.GpsSample | None:
         """The latest ``HIL_GPS`` in SI."""
-        return hil.decode_hil_gps(self._gps_payload) if self._gps_payload else None
+        return decode_hil_gps(self._gps_payload) if self._gps_payload else None
 
     @property
     def fresh(self) -> bool:
@@ -382,7 +384,7 @@ class HilClient:
             good[k] = u
             values.append(u)
         t_us = self.time_usec
-        frame = hil.encode_hil_actuator_controls(self.encoder, t_us, values, armed=armed, lockstep=lockstep)
+        frame = messages.encode_hil_actuator_controls(self.encoder, t_us, values, armed=armed, lockstep=lockstep)
         self._send(self._answer(frame, t_us, armed))
 
     def send_rotor_speeds(
@@ -406,9 +408,7 @@ class HilClient:
             return
         self._good[:] = (u1, u2, u3, u4)
         t_us = self.time_usec
-        mode = hil.MODE_FLAG_HIL_ENABLED | (hil.MODE_FLAG_SAFETY_ARMED if armed else 0)
-        payload = _ACTUATORS.pack(t_us, hil.FLAG_LOCKSTEP if lockstep else 0, u1, u2, u3, u4, *_TWELVE_ZEROS, mode)
-        frame = self._answer(self.encoder.frame(hil.MSG_HIL_ACTUATOR_CONTROLS, payload), t_us, armed)
+        frame = self._answer(encode_hil_actuator_quad(self.encoder, t_us, u1, u2, u3, u4, armed, lockstep), t_us, armed)
         sock = self.sock
         if sock is not None:
             try:
@@ -425,7 +425,7 @@ class HilClient:
         heartbeat appended when one is due."""
         if t_us >= self._hb_next:
             self._hb_next = (t_us // HEARTBEAT_PERIOD_USEC + 1) * HEARTBEAT_PERIOD_USEC
-            frame += hil.encode_heartbeat(self.encoder, hil.autopilot_heartbeat(armed))
+            frame += messages.encode_heartbeat(self.encoder, messages.autopilot_heartbeat(armed))
             self.counters["heartbeats_sent"] += 1
         self._last_answer = frame
         self._answered_usec = t_us

@@ -34,13 +34,11 @@ from quadcosim.controller.autopilot.cascades import build_cascade
 from quadcosim.controller.autopilot.fleet_link import FleetLink, RunEnded
 from quadcosim.controller.autopilot.hil_client import HilClient, controls_from_omega
 from quadcosim.controller.autopilot.process import process_main
-from quadcosim.controller.autopilot.traffic import (
-    broadcast_period_usec,
-    encode_global_position_int,
-)
+from quadcosim.controller.autopilot.traffic import broadcast_period_usec
 from quadcosim.core import ports
 from quadcosim.core.geo import Home
-from quadcosim.core.link import hil
+from quadcosim.core.link.framing import Encoder
+from quadcosim.core.link.messages import AUTOPILOT_COMPONENT_ID, encode_global_position_int
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +76,7 @@ def fly_obstacles(scenario, cfg) -> int:
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             s.bind(("127.0.0.1", ports.gcs_local_port(i, cfg.port_offset)))
             socks.append(s)
-            encoders.append(hil.Encoder(i + 1, hil.AUTOPILOT_COMPONENT_ID))
+            encoders.append(Encoder(i + 1, AUTOPILOT_COMPONENT_ID))
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from quadcosim.core import lifeline
 from quadcosim.controller.autopilot.run_config import RunConfig, load_run_config
 
 log = logging.getLogger(__name__)
@@ -98,6 +99,7 @@ def process_main(
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(name)s %(levelname)s: %(message)s")
     _install_term_handler()
+    lifeline.follow_parent()  # end with the run that started this process
     from quadcosim.core.schema.scenario import ScenarioError, load_scenario
 
     try:

@@ -7,12 +7,12 @@ call :func:`fly_team`. It connects to each team vehicle's gateway over its HIL l
 definition, inner loop ``anfis`` or ``backstepping``) and the
 :class:`~quadcosim.controller.team.planner.TeamPlanner`, and flies:
 
-**Lockstep for the team.** Each step gathers every vehicle's frame set for the same simulation
-time (nothing is sent until all are in), learns the obstacles' positions for that time from
-their broadcasts (:class:`~quadcosim.controller.autopilot.obstacle_pilots.TrafficReceiver`), runs the
-planner and the cascades, and only then answers every vehicle: all answers go out before the
-next gather, so the team shares one round trip per step instead of paying one per vehicle.
-The result depends only on the bytes received, so a run is deterministic.
+**Lockstep for the team, pipelined.** A step's planner runs as soon as the leader's frame set
+of that time is in (with the obstacles' positions for that time from their broadcasts,
+:class:`~quadcosim.controller.autopilot.traffic.TrafficReceiver`), and each vehicle is answered
+as soon as its own set is in, while the gateway steps the others; a step begins only when
+every vehicle has been answered for the one before. An answer depends only on the bytes
+received, never on their order, so a run is deterministic.
 
 **Real time** (gateways pacing the plant to the wall clock): every frame set is answered as
 soon as it arrives, with the latest state of the others for the planner.
@@ -21,7 +21,7 @@ Start ``hover``: the gateways start the vehicles in flight, armed from the first
 Start ``ground``: the vehicles rest on the ground, are armed at the first answer and take off
 along the planner's climb to the formation altitude (mode ``takeoff``), then fly.
 
-Per vehicle it writes the raw control CSV (:mod:`.telemetry_log`) and, every ~0.2 s of wall
+Per vehicle it writes the raw control CSV (:mod:`.control_log`) and, every ~0.2 s of wall
 time, a status file (JSON: ``t`` [s], ``steps``, ``phase``) for the progress bar. Exit status:
 0 done, 2 bad config, 3 a link failed (its message on stderr and in the status file), 130
 interrupted.
@@ -48,6 +48,7 @@ from quadcosim.controller.autopilot.traffic import TrafficReceiver
 from quadcosim.controller.groundstation.hook import ground_link_hook
 from quadcosim.controller.laws.cascade import CascadeOutput
 from quadcosim.controller.laws.types import PositionReference, VehicleState
+from quadcosim.controller.team.planner import TeamPlanner
 from quadcosim.core import ports
 from quadcosim.core.geo import Home
 
@@ -139,8 +140,14 @@ def _fly_lockstep(fleet: FleetLink, leader: int, dt_usec: int, end_usec: int, pl
 def _fly_realtime(fleet: FleetLink, leader: int, end_usec: int, plan: Callable[[int], None],
                   answer: Callable[[int], None], stop: Callable[[], bool] | None) -> None:  # fmt: skip
     """Real time: every frame set is answered as soon as it arrives, the planner run for the
-    latest time among them with the latest state of the others (once every vehicle has sent one)."""
+    latest time among them with the latest state of the others (once every vehicle has sent one).
+
+    The plan's time never goes back: with network jitter a vehicle's older frame set may come
+    after a newer one of another vehicle; it is answered with the references of the latest
+    time planned (at most the jitter ahead of its own time).
+    """
     clients = fleet.clients
+    plan_us = -1
     while True:
         if stop is not None and stop():
             return
@@ -148,12 +155,115 @@ def _fly_realtime(fleet: FleetLink, leader: int, end_usec: int, plan: Callable[[
             fresh = fleet.gather(need_all=any(c.values is None for c in clients))
         except RunEnded:
             return
-        t_us = max(clients[i].time_usec for i in fresh)
-        plan(t_us)
+        plan_us = max(plan_us, max(clients[i].time_usec for i in fresh))
+        plan(plan_us)
         for i in fresh:
             answer(i)
-        if t_us >= end_usec:
+        if plan_us >= end_usec:
             return
+
+
+class TeamStep:
+    """The team's work at each control step, for the lockstep and real-time loops: :meth:`plan`
+    runs the planner for a time, :meth:`answer` one vehicle's cascade on its fresh state.
+
+    Parameters
+    ----------
+    scenario : quadcosim.core.schema.scenario.Scenario
+    cfg : RunConfig
+    clients : list of HilClient
+        One per team vehicle, in team order.
+    cascades : list of Cascade
+        One per team vehicle.
+    planner : TeamPlanner
+    logs : list of ControlLog
+        One per team vehicle.
+    traffic : TrafficReceiver or None
+        The obstacles' broadcasts (None without moving obstacles).
+    hooks : sequence of StepHook
+        Called after each vehicle's answer with the full output objects.
+    grace_usec : int
+        Simulation time [µs] after which a link the gateway closed is the end, not a failure.
+    status : Status
+    timing : TeamTiming
+        Where the wall time goes, accumulated here.
+    """
+
+    def __init__(self, scenario, cfg: RunConfig, clients: list[HilClient], cascades: list, planner, logs: list[ControlLog],
+                 traffic: TrafficReceiver | None, hooks: Sequence[StepHook], grace_usec: int, status: Status,
+                 timing: TeamTiming) -> None:  # fmt: skip
+        self.scenario = scenario
+        self.clients = clients
+        self.cascades = cascades
+        self.omega_max = [c.params.omega_max for c in cascades]
+        self.planner = planner
+        self.logs = logs
+        self.traffic = traffic
+        self.hooks = tuple(hooks)
+        self.grace_usec = grace_usec
+        self.status = status
+        self.timing = timing
+        self.dt = scenario.dt
+        self.lockstep = scenario.mode == "lockstep"
+        self.estimating = scenario.state_source == "estimator"
+        #: lockstep waits for the broadcast of this very time (determinism); real time takes the latest
+        self.broadcast_wait = cfg.broadcast_wait if self.lockstep else 0.0
+        self.climb_time = planner.climb_time if scenario.start == "ground" else 0.0
+        # the hot path carries each state as its 13 floats; VehicleState objects are built only
+        # where they are used: the leader's for the planner, every one for the hooks
+        self.states: list[VehicleState | None] = [None] * len(clients)
+        # the planner's output for the step being answered
+        self.refs: Sequence[Sequence[float]] = ()
+        self.mode = ""
+        self.armed: Sequence[bool] = ()
+
+    def plan(self, t_us: int) -> None:
+        """Run the planner for time ``t_us`` [µs] (the leader's state of that time is in)."""
+        t = t_us / 1e6
+        planner, timing = self.planner, self.timing
+        a = time.perf_counter()
+        tracks = self.traffic.tracks_at(t_us, self.broadcast_wait) if self.traffic is not None else None
+        b = time.perf_counter()
+        leader = planner.leader
+        self.states[leader] = self.clients[leader].state if planner.senses_leader else None
+        self.refs = planner.update_values(t, self.states, tracks)
+        self.mode = "takeoff" if t < self.climb_time else planner.mode
+        self.armed = planner.armed
+        timing.traffic += b - a
+        timing.planner += time.perf_counter() - b
+        timing.steps += 1
+        self.status.write(phase="flying", t=t, steps=timing.steps, duration=self.scenario.duration)
+
+    def answer(self, i: int) -> None:
+        """Vehicle ``i``'s cascade on its fresh state and the step's reference; send, log, hooks."""
+        c0 = time.perf_counter()
+        client = self.clients[i]
+        ref = self.refs[i]
+        armed = self.armed[i]
+        mode = self.mode
+        hooks = self.hooks
+        if hooks:
+            # the hooks take the full output objects (the same numbers as step_floats)
+            state = self.states[i] = client.state
+            out = self.cascades[i].step(state, PositionReference.from_values(ref), self.dt)
+            v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
+        else:
+            v = self.cascades[i].step_floats(client.values, ref, self.dt)
+        e = time.perf_counter()
+        try:
+            client.send_rotor_speeds(v[7], v[8], v[9], v[10], self.omega_max[i], armed=armed, lockstep=self.lockstep)
+        except LinkClosed:
+            if client.time_usec < self.grace_usec:
+                raise
+            # real time: the gateway ended while older frames were being answered
+        self.logs[i].write_values(client.time_usec, ref[0], ref[1], ref[2], v, mode,
+                                  client.values[1:10] if self.estimating else ())  # fmt: skip
+        f = time.perf_counter()
+        for hook in hooks:
+            hook(i, state, out, armed, mode)
+        timing = self.timing
+        timing.cascades += e - c0 + time.perf_counter() - f
+        timing.io += f - e
 
 
 def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Callable[[], bool] | None = None) -> TeamTiming:
@@ -174,12 +284,9 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     LinkClosed, TimeoutError, ConnectionError
         A link failed; the message names the vehicle.
     """
-    from quadcosim.controller.team.planner import TeamPlanner
-
     inner = cfg.controller or scenario.controller
     lockstep = scenario.mode == "lockstep"
-    dt = scenario.dt
-    dt_usec = int(round(dt * 1e6))
+    dt_usec = int(round(scenario.dt * 1e6))
     end_usec = scenario.steps * dt_usec
     home = Home(scenario.home.lat, scenario.home.lon, scenario.home.alt)
     team = scenario.team
@@ -187,112 +294,65 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     timing = TeamTiming()
 
     cascades = [build_cascade(v.vehicle, inner) for v in team]
-    omega_max = [c.params.omega_max for c in cascades]
     planner = TeamPlanner(scenario)
     estimating = scenario.state_source == "estimator"
-    logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, dt, estimate=estimating)
-            for i, v in enumerate(team)]  # fmt: skip
+    logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, scenario.dt,
+                       estimate=estimating) for i, v in enumerate(team)]  # fmt: skip
     traffic = TrafficReceiver(scenario, cfg.traffic_port, cfg.port_offset, home) if scenario.moving_obstacles else None
     # "connecting" also says the traffic port listens: obstacle pilots may start broadcasting
     status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
-    estimators = [make_estimator(scenario, home) for _ in team]
     clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})",
-                         estimator=estimators[i]) for i, v in enumerate(team)]  # fmt: skip
+                         estimator=make_estimator(scenario, home)) for i, v in enumerate(team)]  # fmt: skip
     fleet = None
     links: list = []
     if cfg.ground_links:
         hook, links = ground_link_hook(scenario, cfg.port_offset, planner, cascades)
         hooks = (*hooks, hook)
+    # a link the gateway closes once its vehicle has reached the end is the end, not a failure:
+    # in lockstep the leader, answered first, may see its link close while the others'
+    # last frame sets are still read; in real time frames of the last 0.5 s may be in flight
+    grace = end_usec if lockstep else max(0, end_usec - int(0.5e6))
+    team_step = TeamStep(scenario, cfg, clients, cascades, planner, logs, traffic, hooks, grace, status, timing)
     t_wall0 = time.monotonic()
     cpu0 = time.process_time()
     try:
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
-        # a link the gateway closes once its vehicle has reached the end is the end, not a failure:
-        # in lockstep the leader, answered first, may see its link close while the others'
-        # last frame sets are still read; in real time frames of the last 0.5 s may be in flight
-        grace = end_usec if lockstep else max(0, end_usec - int(0.5e6))
         fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait)
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
-        ground = scenario.start == "ground"
-        climb = planner.climb_time if ground else 0.0
-        # the hot path carries each state as its 13 floats; VehicleState objects are built only
-        # where they are used: the leader's for the planner, every one for the hooks
-        states: list[VehicleState | None] = [None] * len(team)
-        leader = planner.leader
-        step: list = [None, "", ()]  # the planner's output for the step being answered: refs, mode, armed
-
-        def plan(t_us: int) -> None:
-            """Run the planner for time t_us [µs] (the leader's state of that time is in)."""
-            t = t_us / 1e6
-            a = time.perf_counter()
-            # lockstep waits for the broadcast of this very time (determinism); real time takes the latest
-            tracks = traffic.tracks_at(t_us, cfg.broadcast_wait if lockstep else 0.0) if traffic is not None else None
-            b = time.perf_counter()
-            states[leader] = clients[leader].state if planner.senses_leader else None
-            step[:] = planner.update_values(t, states, tracks), "takeoff" if t < climb else planner.mode, planner.armed
-            timing.traffic += b - a
-            timing.planner += time.perf_counter() - b
-            timing.steps += 1
-            status.write(phase="flying", t=t, steps=timing.steps, duration=scenario.duration)
-
-        def answer(i: int) -> None:
-            """Vehicle i's cascade on its fresh state and the step's reference; send, log, hooks."""
-            c0 = time.perf_counter()
-            client = clients[i]
-            refs, mode, armed = step
-            ref = refs[i]
-            armed = armed[i]
-            if hooks:
-                # the hooks take the full output objects (the same numbers as step_floats)
-                states[i] = client.state
-                out = cascades[i].step(states[i], PositionReference.from_values(ref), dt)
-                v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
-            else:
-                v = cascades[i].step_floats(client.values, ref, dt)
-            e = time.perf_counter()
-            try:
-                client.send_rotor_speeds(v[7], v[8], v[9], v[10], omega_max[i], armed=armed, lockstep=lockstep)
-            except LinkClosed:
-                if grace is None or client.time_usec < grace:
-                    raise
-                # real time: the gateway ended while older frames were being answered
-            logs[i].write_values(client.time_usec, ref[0], ref[1], ref[2], v, mode, client.values[1:10] if estimating else ())
-            f = time.perf_counter()
-            if hooks:
-                for hook in hooks:
-                    hook(i, states[i], out, armed, mode)
-            timing.cascades += e - c0 + time.perf_counter() - f
-            timing.io += f - e
-
         t_wall0 = time.monotonic()
         cpu0 = time.process_time()
         if lockstep:
-            _fly_lockstep(fleet, leader, dt_usec, end_usec, plan, answer, stop)
+            _fly_lockstep(fleet, planner.leader, dt_usec, end_usec, team_step.plan, team_step.answer, stop)
         else:
-            _fly_realtime(fleet, leader, end_usec, plan, answer, stop)
+            _fly_realtime(fleet, planner.leader, end_usec, team_step.plan, team_step.answer, stop)
     finally:
         timing.wall = time.monotonic() - t_wall0
         timing.cpu = time.process_time() - cpu0
         if fleet is not None:
             timing.wait = fleet.wait_time
             timing.receive = fleet.receive_time
-        for lg in logs:
-            lg.close()
-        if fleet is not None:
-            fleet.close()
-        for c in clients:
-            c.close()
-        if traffic is not None:
-            traffic.close()
-        for link in links:
-            link.close()
+        _close_all(logs, fleet, clients, traffic, links)
         for ev in planner.events:
             log.info("planner t = %.2f s: %s: %s", ev.t, ev.kind, ev.detail)
     status.write(force=True, phase="done", t=scenario.duration, steps=timing.steps, duration=scenario.duration,
                  timing=timing.as_dict(), events=[[e.t, e.kind, e.detail] for e in planner.events])  # fmt: skip
     return timing
+
+
+def _close_all(logs, fleet: FleetLink | None, clients, traffic, links) -> None:
+    """Close everything a flight opened: control logs, links, the traffic receiver, ground links."""
+    for lg in logs:
+        lg.close()
+    if fleet is not None:
+        fleet.close()
+    for c in clients:
+        c.close()
+    if traffic is not None:
+        traffic.close()
+    for link in links:
+        link.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

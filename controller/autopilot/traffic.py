@@ -14,50 +14,14 @@ import logging
 import math
 import select
 import socket
-import struct
 import time
 
 import numpy as np
-from quadcosim.core.geo import Home, geodetic_to_ned, ned_to_geodetic
-from quadcosim.core.link import hil
+from quadcosim.core.geo import Home
+from quadcosim.core.link.framing import FrameParser
+from quadcosim.core.link.messages import MSG_GLOBAL_POSITION_INT, decode_global_position_int
 
 log = logging.getLogger(__name__)
-
-MSG_GLOBAL_POSITION_INT = 33
-_GPI = struct.Struct("<IiiiihhhH")
-
-
-def encode_global_position_int(enc: hil.Encoder, time_usec: int, position, velocity, yaw: float, home: Home) -> bytes:
-    """``GLOBAL_POSITION_INT`` frame: position NED [m] about ``home``, velocity NED [m/s], yaw [rad].
-
-    On the wire: ``time_boot_ms`` = time_usec // 1000, lat/lon [degE7], alt AMSL and
-    relative_alt (above home) [mm], velocity [cm/s], heading [cdeg] in [0, 36000).
-    """
-    lat, lon, alt = ned_to_geodetic(float(position[0]), float(position[1]), float(position[2]), home)
-    hdg = int(round(math.degrees(yaw) * 100.0)) % 36000
-
-    def clamp16(v: float) -> int:
-        return max(-32768, min(32767, int(round(v * 100.0))))
-
-    payload = _GPI.pack(
-        int(time_usec // 1000) & 0xFFFFFFFF,
-        int(round(lat * 1e7)),
-        int(round(lon * 1e7)),
-        int(round(alt * 1e3)),
-        int(round(-float(position[2]) * 1e3)),
-        clamp16(velocity[0]),
-        clamp16(velocity[1]),
-        clamp16(velocity[2]),
-        hdg,
-    )
-    return enc.frame(MSG_GLOBAL_POSITION_INT, payload)
-
-
-def decode_global_position_int(payload: bytes, home: Home) -> tuple[int, np.ndarray, np.ndarray]:
-    """(time_boot_ms, position NED [m] about ``home``, velocity NED [m/s]) of a padded payload."""
-    ms, lat, lon, alt, _rel, vx, vy, vz, _hdg = _GPI.unpack(payload)
-    x, y, z = geodetic_to_ned(lat * 1e-7, lon * 1e-7, alt * 1e-3, home)
-    return ms, np.array([x, y, z]), np.array([vx, vy, vz]) * 0.01
 
 
 def broadcast_period_usec(rate: float) -> int:
@@ -111,7 +75,7 @@ class TrafficReceiver:
         # obstacles may run ahead of the team; their reports wait here until read
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.setblocking(False)
-        self.parser = hil.FrameParser(accept_msgids=(MSG_GLOBAL_POSITION_INT,))
+        self.parser = FrameParser(accept_msgids=(MSG_GLOBAL_POSITION_INT,))
         #: name -> {time_boot_ms: position NED}
         self.reports: dict[str, dict[int, np.ndarray]] = {n: {} for n in self.period}
         self.late = 0

@@ -42,14 +42,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import messages
 from quadcosim.core.geo import DEFAULT_HOME, MAG_FIELD_NED, Home, geodetic_to_ned
 
 #: Local geomagnetic field near the default home, NED [T]: the world's (the gateway's
 #: magnetometer reads the same), see quadcosim.core.geo.MAG_FIELD_NED.
 DEFAULT_MAG_FIELD_NED: tuple[float, float, float] = MAG_FIELD_NED
 
-_IMU_FIELDS = hil.FIELDS_ACCEL | hil.FIELDS_GYRO
+_IMU_FIELDS = messages.FIELDS_ACCEL | messages.FIELDS_GYRO
 _BARO_ALT_FIELD = 0x800  # HIL_SENSOR.fields_updated bit of pressure_alt
 
 Quat = tuple[float, float, float, float]
@@ -393,7 +393,7 @@ class StateEstimator:
             raise ValueError(f"values must be 13 numbers (t, x, y, z, vx, vy, vz, φ, θ, ψ, p, q, r), got {values!r}") from exc
         if len(s) != 13 or not _finite(*s):
             raise ValueError(f"values must be 13 finite numbers (t, x, y, z, vx, vy, vz, φ, θ, ψ, p, q, r), got {values!r}")
-        w, x, y, z = hil.euler_to_quaternion(s[7], s[8], s[9]).tolist()
+        w, x, y, z = messages.euler_to_quaternion(s[7], s[8], s[9]).tolist()
         self._start(s[0], (s[1], s[2], s[3]), (s[4], s[5], s[6]), (w, x, y, z), (position_std,) * 3, velocity_std)
         self._rates = (s[10], s[11], s[12])
 
@@ -414,7 +414,7 @@ class StateEstimator:
         accel = tuple(v / self._accel_n for v in self._accel_sum)
         mag = tuple(v / self._mag_n for v in self._mag_sum)
         phi, theta, psi = attitude_from_vectors(accel, mag, self.mag_field_ned)
-        w, x, y, z = hil.euler_to_quaternion(phi, theta, psi).tolist()
+        w, x, y, z = messages.euler_to_quaternion(phi, theta, psi).tolist()
         cfg = self.config
         if self._baro_z is not None:  # the barometer knows the height better than one GPS fix
             pos = (pos[0], pos[1], self._baro_z)
@@ -425,7 +425,7 @@ class StateEstimator:
 
     # -- sensors -----------------------------------------------------------------------------------
 
-    def update_sensor(self, sample: hil.SensorSample) -> None:
+    def update_sensor(self, sample: messages.SensorSample) -> None:
         """Fuse one ``HIL_SENSOR`` sample: IMU step (when its accel/gyro bits are set), magnetometer
         (when new) and barometer (when new). Non-finite readings are skipped and counted.
 
@@ -439,8 +439,8 @@ class StateEstimator:
         accel, gyro, mag = _vec3(sample, "accel"), _vec3(sample, "gyro"), _vec3(sample, "mag")
         pressure_alt = float(sample.pressure_alt)
         c = self.counters
-        mag_new = bool(fields_updated & hil.FIELDS_MAG) and usec > self._mag_usec
-        if fields_updated & hil.FIELDS_MAG:
+        mag_new = bool(fields_updated & messages.FIELDS_MAG) and usec > self._mag_usec
+        if fields_updated & messages.FIELDS_MAG:
             if not _finite(*mag):
                 c["nonfinite_mag"] += 1
                 mag_new = False
@@ -564,7 +564,7 @@ class StateEstimator:
         dx, dy, dz = rotate_inverse(self.q, (0.0, 0.0, 1.0))
         return (-sin_err * dx, -sin_err * dy, -sin_err * dz)
 
-    def update_gps(self, sample: hil.GpsSample) -> None:
+    def update_gps(self, sample: messages.GpsSample) -> None:
         """Fuse one ``HIL_GPS`` fix (position and velocity), or start the estimator on the first one.
 
         A fix without a 3D fix or with a non-finite value is skipped and counted.
@@ -653,7 +653,7 @@ class StateEstimator:
                 "the estimator has not started: feed HIL_SENSOR samples and a 3D HIL_GPS fix, or call reset(values)"
             )
         x, y, z = self.axes
-        phi, theta, psi = hil.euler_of_quaternion(*self.q)
+        phi, theta, psi = messages.euler_of_quaternion(*self.q)
         p, q, r = self._rates
         return (self.t, x.p, y.p, z.p, x.v, y.v, z.v, phi, theta, psi, p, q, r)
 

@@ -80,10 +80,10 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
         LandedState,
         VehicleSnapshot,
     )
-    from quadcosim.core.link.hil import euler_to_quaternion
+    from quadcosim.core.link.messages import euler_to_quaternion
 
     env_key, env_require = signing_from_env()
-    from quadcosim.controller.groundstation.signing import parse_key
+    from quadcosim.controller.groundstation.signing import ReplayGuard, parse_key
 
     key = signing_key if signing_key is not None else (parse_key(env_key) if env_key else None)
     require = env_require if require_signing is None else require_signing
@@ -91,13 +91,14 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
     team = TeamCommander(planner, scenario) if planner is not None else None
     rows = team_parameters(planner, cascades) if planner is not None else []
     links = []
+    guard = ReplayGuard()  # one replay state for every channel of the team: a message is used once
     try:
         for i, _v in enumerate(scenario.team):
             if team is None:
                 commands = ScenarioCommands()
             else:
                 commands = team.leader_commands() if i == team.leader else team.follower_commands(i + 1)
-            link = GroundLink(i + 1, commands, offset, signing_key=key, require_signing=require)
+            link = GroundLink(i + 1, commands, offset, signing_key=key, require_signing=require, replay_guard=guard)
             links.append(link)
             for row in rows:
                 link.register_param(row)

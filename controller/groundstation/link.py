@@ -64,6 +64,16 @@ log = logging.getLogger(__name__)
 
 PEER_TIMEOUT = 15.0
 MAX_DATAGRAM = 65535
+#: Most datagrams and bytes one poll of a channel reads and handles. Beyond them up to
+#: FLOOD_DRAIN more datagrams are read unparsed and dropped (``stats["flood_dropped"]``); the
+#: rest waits in the kernel's socket buffer, which drops what it cannot hold. So a flood of the
+#: ground-link ports costs the control loop a bounded time per step and can never starve it.
+POLL_DATAGRAMS = 16
+POLL_BYTES = 16 * 1024
+FLOOD_DRAIN = 256
+#: Longest datagram parsed: a MAVLink 2 frame is at most 280 bytes and ground stations send one
+#: or a few per datagram; a longer one is dropped unparsed (``stats["oversized"]``).
+MAX_PARSED_DATAGRAM = 2048
 STATUSTEXT_LEN = 50
 #: A repeated identical STATUSTEXT is sent at most once per this wall-clock interval [s].
 STATUSTEXT_REPEAT = 1.0
@@ -136,6 +146,8 @@ class GroundLink:
     remote_host : where ground stations and the offboard API listen
     offboard_base : base of the offboard ports beyond the tenth vehicle (see ``quadcosim.core.ports``)
     battery : energy model used when snapshots carry no battery state
+    replay_guard : replay state of signed messages shared with the process's other links (by
+        default this link's two channels share one)
 
     Raises
     ------
@@ -159,6 +171,7 @@ class GroundLink:
         remote_host: str = "127.0.0.1",
         offboard_base: int = 24540,
         battery: Battery | None = None,
+        replay_guard: signing.ReplayGuard | None = None,
     ) -> None:
         if not isinstance(sysid, int) or not 1 <= sysid <= 255:
             raise ValueError(f"GroundLink sysid = {sysid!r}: must be an int in 1..255 (vehicle index + 1)")
@@ -170,10 +183,13 @@ class GroundLink:
         self.require_signing = require_signing
         self.instance = sysid - 1 if instance is None else instance
         self._key = None if signing_key is None else signing.signing_key(signing_key)
+        self.replay_guard = replay_guard if replay_guard is not None else signing.ReplayGuard()
         self.stats: dict[str, int] = {
             "received": 0, "garbage": 0, "not_for_us": 0, "refused_unsigned": 0, "handler_errors": 0,
             "sent": 0, "send_errors": 0, "setpoints_refused": 0, "manual_clamped": 0,
+            "datagrams": 0, "flood_dropped": 0, "oversized": 0,
         }
+        self._scratch = bytearray(MAX_DATAGRAM)
         now = clock()
         self._t0 = now
         local_off, remote_off = ports.offboard_ports(self.instance, offset, extra_base=offboard_base)
@@ -217,7 +233,7 @@ class GroundLink:
         if self._key is not None:
             link_id = 2 * (self.instance % 128) + len(self.channels)
             signing.enable(tx, self._key, link_id)
-            signing.enable(rx, self._key, link_id)
+            signing.enable(rx, self._key, link_id, self.replay_guard)
         return _Channel(name, sock, tx, rx, remote, telemetry_streams.Schedule(intervals, now))
 
     @property
@@ -308,14 +324,20 @@ class GroundLink:
 
     # --- receiving --------------------------------------------------------------------------
     def poll(self) -> int:
-        """Read every waiting datagram on both links and answer it; never blocks.
+        """Read the waiting datagrams on both links and answer them; never blocks.
 
-        Returns the number of messages handled. Garbage is counted in ``stats["garbage"]`` and
-        dropped; a failing handler is logged and counted, never raised.
+        At most :data:`POLL_DATAGRAMS` datagrams and :data:`POLL_BYTES` bytes per channel are
+        handled, the excess dropped and counted (see :data:`FLOOD_DRAIN`). Returns the number of
+        messages handled. Garbage is counted in ``stats["garbage"]`` and dropped; a failing
+        handler is logged and counted, never raised.
         """
         handled = 0
         for index, ch in enumerate(self.channels):
+            datagrams, size = 0, 0
             while True:
+                if datagrams >= POLL_DATAGRAMS or size >= POLL_BYTES:
+                    self._drain(ch)
+                    break
                 try:
                     data, addr = ch.sock.recvfrom(MAX_DATAGRAM)
                 except (BlockingIOError, InterruptedError):
@@ -325,9 +347,26 @@ class GroundLink:
                 except OSError as exc:
                     log.warning("sysid %d %s: receive failed: %s", self.sysid, ch.name, exc)
                     break
+                datagrams += 1
+                size += len(data)
+                if len(data) > MAX_PARSED_DATAGRAM:
+                    self.stats["oversized"] += 1
+                    continue
+                self.stats["datagrams"] += 1
                 handled += self._datagram(index, ch, data, addr)
         self._timers()
         return handled
+
+    def _drain(self, ch: _Channel) -> None:
+        """Read and drop up to FLOOD_DRAIN waiting datagrams of a flooded channel, unparsed."""
+        for _ in range(FLOOD_DRAIN):
+            try:
+                ch.sock.recv_into(self._scratch)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue  # ICMP errors of earlier sends; nothing to drop
+            self.stats["flood_dropped"] += 1
 
     def _datagram(self, index: int, ch: _Channel, data: bytes, addr: Address) -> int:
         try:

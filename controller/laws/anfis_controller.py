@@ -27,7 +27,7 @@ from quadcosim.controller.laws.anfis import AnfisModel
 from quadcosim.controller.laws.fis_io import FisFile, load_json
 from quadcosim.controller.laws.kinematics import euler_rates
 from quadcosim.controller.laws.params import NominalParams
-from quadcosim.controller.laws.types import AttitudeReference, VehicleState
+from quadcosim.controller.laws.types import AttitudeLaw, AttitudeReference, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -208,6 +208,12 @@ class AnfisAttitudeController:
         if not math.isfinite(phi_d + theta_d + psi_d + dphi_d + dtheta_d + dpsi_d):
             raise ValueError(f"AttitudeReference is not finite: euler={ref.euler!r}, euler_rates={ref.euler_rates!r}")
         return self.law(phi, theta, psi, p, q, r, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d)
+
+    def float_law(self) -> AttitudeLaw | None:
+        """:meth:`law`, which gives what :meth:`__call__` gives for finite inputs (the cascade's
+        fast path; see ``FloatAttitudeController``), or None for a subclass that overrides
+        ``__call__`` (it may override this method too to keep the fast path)."""
+        return self.law if type(self).__call__ is AnfisAttitudeController.__call__ else None
 
     def law(
         self,

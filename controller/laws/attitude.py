@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from quadcosim.controller.laws.backstepping import ReducedModel, shape_problem, wrap_angle
 from quadcosim.controller.laws.kinematics import euler_rates
 from quadcosim.controller.laws.params import NominalParams
-from quadcosim.controller.laws.types import AttitudeReference, VehicleState
+from quadcosim.controller.laws.types import AttitudeLaw, AttitudeReference, VehicleState
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,6 +143,12 @@ class BacksteppingAttitude:
         if not ref_ok:
             raise ValueError(f"AttitudeReference is not finite: euler={ref.euler!r}, euler_rates={ref.euler_rates!r}")
         return self.law(phi, theta, psi, p, q, r, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d)
+
+    def float_law(self) -> AttitudeLaw | None:
+        """:meth:`law`, which gives what :meth:`__call__` gives for finite inputs (the cascade's
+        fast path; see ``FloatAttitudeController``), or None for a subclass that overrides
+        ``__call__`` (it may override this method too to keep the fast path)."""
+        return self.law if type(self).__call__ is BacksteppingAttitude.__call__ else None
 
     def law(
         self,

@@ -3,6 +3,12 @@
 The inner loop is any ``AttitudeController`` (backstepping, ANFIS). The outer loop may run at
 a divisor of the inner rate: with ``outer_divisor = n`` it runs on calls 0, n, 2n, … with step
 n·dt and its thrust and attitude reference are held in between.
+
+Fast path: a loop that offers its law on plain floats (``float_law()``, see
+``FloatAttitudeController`` and :meth:`.PositionController.float_law`) is called so, without
+building state and reference objects; the numbers are the same bit for bit. A loop that offers
+none, or whose ``float_law()`` declines (e.g. a subclass of a shipped loop that overrides
+``__call__``), is called through its checked ``__call__``.
 """
 
 from __future__ import annotations
@@ -19,7 +25,14 @@ from quadcosim.controller.laws.backstepping import shape_problem
 from quadcosim.controller.laws.mixer import MixerOutput, mix, mix_plus_values
 from quadcosim.controller.laws.params import NominalParams
 from quadcosim.controller.laws.position import PositionController
-from quadcosim.controller.laws.types import AttitudeController, AttitudeReference, Commands, PositionReference, VehicleState
+from quadcosim.controller.laws.types import (
+    AttitudeController,
+    AttitudeReference,
+    Commands,
+    FloatAttitudeController,
+    PositionReference,
+    VehicleState,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,11 +55,6 @@ class CascadeOutput:
     attitude_ref: AttitudeReference
     omega: np.ndarray
     mixer: MixerOutput
-
-
-#: inner loops whose ``law(φ, θ, ψ, p, q, r, φ_d, θ_d, ψ_d, φ̇_d, θ̇_d, ψ̇_d)`` gives exactly what
-#: their ``__call__`` gives for finite inputs
-_FLOAT_LAWS: frozenset[type] = frozenset({BacksteppingAttitude, AnfisAttitudeController})
 
 
 class Cascade:
@@ -90,8 +98,9 @@ class Cascade:
         self.outer_divisor = outer_divisor
         self._feeds_omega_r = hasattr(attitude, "omega_r")
         # Loops that offer their law on plain floats (same results, no objects) are called so.
-        self._outer_law = position.law if type(position) is PositionController else None
-        self._inner_law = getattr(attitude, "law", None) if type(attitude) in _FLOAT_LAWS else None
+        outer_law = getattr(position, "float_law", None)
+        self._outer_law = outer_law() if callable(outer_law) else None
+        self._inner_law = attitude.float_law() if isinstance(attitude, FloatAttitudeController) else None
         self.reset()
 
     def reset(self) -> None:

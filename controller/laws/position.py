@@ -31,6 +31,7 @@ kick at steps); the yaw rate is the reference's.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -168,19 +169,6 @@ class PositionController:
         sx, sy, sz, thrust, tilt = self._sat
         return {"velocity": [sx, sy, sz], "thrust": thrust, "tilt": tilt}
 
-    def _axis(self, i: int, e: float, v: float, v_ref: float, a_ref: float, gains: AxisGains) -> tuple[float, bool]:
-        """Desired acceleration [m/s²] of axis i and whether its virtual velocity is clamped."""
-        k1, k2, c1, c2 = gains.k1, gains.k2, gains.c1, gains.c2
-        e_int = self.integral[i]
-        g1 = k1 * e + k2 * e_int
-        v_c = v_ref - (k2 * e + c1 * g1) / k1
-        v_max = self.gains.v_max[i]
-        if -v_max <= v_c <= v_max:
-            k_e, k_v, k_i = gains.coefficients
-            return a_ref - k_e * e - k_v * (v - v_ref) - k_i * e_int, False
-        v_c = v_max if v_c > 0.0 else -v_max
-        return -c2 * (v - v_c), True
-
     def __call__(self, state: VehicleState, ref: PositionReference, dt: float) -> tuple[float, AttitudeReference]:
         """One outer-loop step.
 
@@ -220,6 +208,15 @@ class PositionController:
         u1, phi_d, theta_d = self.law(x, y, z, vx, vy, vz, phi, theta, xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psi_d, dt)
         return u1, AttitudeReference(np.array((phi_d, theta_d, psi_d)), np.array((0.0, 0.0, dpsi_d)))
 
+    def float_law(self) -> Callable[..., tuple[float, float, float]] | None:
+        """:meth:`law`, for the cascade's fast path, or None for a subclass that overrides
+        ``__call__`` (it may override this method too to keep the fast path).
+
+        For finite inputs and dt > 0 the law gives what :meth:`__call__` gives: U1 and the
+        (φ_d, θ_d) of an attitude reference whose ψ is ψ_d and whose rates are (0, 0, ψ̇_d).
+        """
+        return self.law if type(self).__call__ is PositionController.__call__ else None
+
     def law(
         self,
         x: float, y: float, z: float, vx: float, vy: float, vz: float, phi: float, theta: float,
@@ -235,7 +232,10 @@ class PositionController:
         (k1x, k2x, c1x, c2x, kex, kvx, kix, vmx), (k1y, k2y, c1y, c2y, key, kvy, kiy, vmy), \
             (k1z, k2z, c1z, c2z, kez, kvz, kiz, vmz) = self._consts  # fmt: skip
         ix, iy, iz = integ
-        # Each axis exactly as _axis computes it (same operations in the same order).
+        # Each axis written out (a call per axis costs more than its arithmetic): e = s − s_d,
+        # the virtual velocity v_c of backstepping.virtual_velocity; unclamped, s̈* = s̈_d + the
+        # ë* of backstepping.axis_acceleration (eq. 24); clamped to ±v_max, the velocity loop
+        # s̈* = −c2·(ṡ − v_c) (see the module docstring).
         ex = x - xd
         v_c = vxd - (k2x * ex + c1x * (k1x * ex + k2x * ix)) / k1x
         if -vmx <= v_c <= vmx:

@@ -17,7 +17,7 @@ outer loops are interchangeable and testable with one conformance test.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -142,7 +142,9 @@ class Commands:
 class AttitudeController(Protocol):
     """An inner loop: desired attitude in, the three moment controls out.
 
-    Implementations: the backstepping attitude law and the ANFIS controller.
+    Implementations: the backstepping attitude law and the ANFIS controller. An inner loop may
+    also offer its law on plain floats for the cascade's hot path (:class:`FloatAttitudeController`);
+    the cascade calls the checked ``__call__`` of every loop that offers none.
     """
 
     def reset(self) -> None:
@@ -150,4 +152,36 @@ class AttitudeController(Protocol):
 
     def __call__(self, state: VehicleState, ref: AttitudeReference, dt: float) -> tuple[float, float, float]:
         """Return (U2 [N], U3 [N], U4 [N·m]) for this control step of length dt [s]."""
+        ...
+
+
+class AttitudeLaw(Protocol):
+    """An inner loop's law on plain floats: (φ, θ, ψ [rad], p, q, r [rad/s], φ_d, θ_d, ψ_d [rad],
+    φ̇_d, θ̇_d, ψ̇_d [rad/s]) in, (U2 [N], U3 [N], U4 [N·m]) out; the inputs are finite (the
+    caller has checked them)."""
+
+    def __call__(
+        self,
+        phi: float, theta: float, psi: float,
+        p: float, q: float, r: float,
+        phi_d: float, theta_d: float, psi_d: float,
+        dphi_d: float, dtheta_d: float, dpsi_d: float,
+        /,
+    ) -> tuple[float, float, float]:  # fmt: skip
+        ...
+
+
+@runtime_checkable
+class FloatAttitudeController(AttitudeController, Protocol):
+    """An inner loop that offers its law on plain floats (the cascade's fast path).
+
+    ``float_law()`` returns an :class:`AttitudeLaw` that gives, for finite inputs, bit for bit
+    what ``__call__`` gives for the same state and reference (with the same side effects), or
+    None when it cannot promise that: e.g. the shipped loops return None for a subclass that
+    overrides ``__call__`` (such a subclass overrides ``float_law`` too to keep the fast path).
+    The cascade asks once, when it is built.
+    """
+
+    def float_law(self) -> AttitudeLaw | None:
+        """The law on plain floats equal to ``__call__``, or None (then ``__call__`` is used)."""
         ...

@@ -28,6 +28,8 @@ from functools import cached_property
 
 import numpy as np
 
+from quadcosim.core.schema.scenario import MovingObstacle, Scenario
+
 _TWO_PI = 2.0 * math.pi
 
 
@@ -408,7 +410,7 @@ def straight_points(start: Sequence[float], heading_deg: float, length: float) -
     return [(x0, y0), (x0 + length * math.cos(h), y0 + length * math.sin(h))]
 
 
-def leader_path(scenario: "object") -> PathReference:
+def leader_path(scenario: Scenario) -> PathReference:
     """The leader's reference path of a :class:`quadcosim.core.schema.scenario.Scenario`.
 
     The path starts at the leader's start position (a first waypoint equal to it is merged),
@@ -416,8 +418,8 @@ def leader_path(scenario: "object") -> PathReference:
     ``path.start_time``.
     """
     sc = scenario
-    leader = sc.team[sc.leader_index]  # type: ignore[attr-defined]
-    cfg = sc.path  # type: ignore[attr-defined]
+    leader = sc.team[sc.leader_index]
+    cfg = sc.path
     start = leader.position[:2]
     if cfg.kind == "straight":
         pts = straight_points(start, cfg.heading, cfg.length)
@@ -428,10 +430,10 @@ def leader_path(scenario: "object") -> PathReference:
         pts = [tuple(start), (start[0] + 1e-3, start[1])]
     geom = polyline(pts, cfg.corner_radius)
     profile = SpeedProfile(cfg.start_time, 0.0, 0.0, cfg.speed, cfg.acceleration, geom.length)
-    return PathReference(geom, profile, sc.formation.altitude)  # type: ignore[attr-defined]
+    return PathReference(geom, profile, sc.formation.altitude)
 
 
-def obstacle_pilot_path(obstacle: "object", corner_radius: float = 5.0, accel: float = 0.3) -> PathReference:
+def obstacle_pilot_path(obstacle: MovingObstacle, corner_radius: float = 5.0, accel: float = 0.3) -> PathReference:
     """Scripted path of a moving obstacle (:class:`quadcosim.core.schema.scenario.MovingObstacle`).
 
     It hovers at its first waypoint until ``start_time``, then flies its polyline at ``speed``
@@ -439,9 +441,9 @@ def obstacle_pilot_path(obstacle: "object", corner_radius: float = 5.0, accel: f
     per-vehicle cascade as the team.
     """
     ob = obstacle
-    geom = polyline(ob.waypoints, corner_radius)  # type: ignore[attr-defined]
-    profile = SpeedProfile(ob.start_time, 0.0, 0.0, ob.speed, accel, geom.length)  # type: ignore[attr-defined]
-    return PathReference(geom, profile, ob.altitude)  # type: ignore[attr-defined]
+    geom = polyline(ob.waypoints, corner_radius)
+    profile = SpeedProfile(ob.start_time, 0.0, 0.0, ob.speed, accel, geom.length)
+    return PathReference(geom, profile, ob.altitude)
 
 
 ObstaclePilotPath = obstacle_pilot_path

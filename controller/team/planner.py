@@ -61,6 +61,7 @@ from quadcosim.controller.team.formation import Blend, Heading, RefFn, line_lags
 from quadcosim.controller.team.formation import hold as hold_point
 from quadcosim.controller.team.path import Line, PathReference, SpeedProfile, leader_path, right_normal
 from quadcosim.controller.laws.types import PositionReference, VehicleState
+from quadcosim.core.schema.scenario import Scenario, StationaryObstacle
 
 log = logging.getLogger(__name__)
 
@@ -123,20 +124,20 @@ class TeamPlanner:
         The leader's current reference path (replanned for a bypass).
     """
 
-    def __init__(self, scenario: object) -> None:
+    def __init__(self, scenario: Scenario) -> None:
         sc = scenario
         self.scenario = sc
-        self.team = tuple(sc.team)  # type: ignore[attr-defined]
-        self.leader = sc.leader_index  # type: ignore[attr-defined]
-        self.followers = list(sc.follower_indices)  # type: ignore[attr-defined]
-        self.form = sc.formation  # type: ignore[attr-defined]
-        self.avoid = sc.avoidance  # type: ignore[attr-defined]
-        self.limit = float(sc.path.velocity_limit)  # type: ignore[attr-defined]
+        self.team = tuple(sc.team)
+        self.leader = sc.leader_index
+        self.followers = list(sc.follower_indices)
+        self.form = sc.formation
+        self.avoid = sc.avoidance
+        self.limit = float(sc.path.velocity_limit)
         self.path: PathReference = leader_path(sc)
         self._cruise_speed = self.path.profile.cruise
         self.mode = "formation"
         self.events: list[PlannerEvent] = []
-        self.obstacles = list(sc.obstacles)  # type: ignore[attr-defined]
+        self.obstacles = list(sc.obstacles)
         self._detected: set[str] = set()
         self._bypass: _ActiveBypass | None = None
         self._resume_end = math.inf
@@ -174,7 +175,7 @@ class TeamPlanner:
         dz = max(abs(z - z_form) for z in self._z_start)
         #: time of the vertical blend from the start heights to the formation altitude [s]
         self.climb_time = max(1.0, 1.875 * dz / (0.8 * self.limit)) if dz > 1e-9 else 0.0
-        join_t0 = self.climb_time if sc.start == "ground" else 0.0  # type: ignore[attr-defined]
+        join_t0 = self.climb_time if sc.start == "ground" else 0.0
         self._fn: dict[int, RefFn] = {}
         leader0 = self._leader_fn(0.0)[0]
         about = self._leader_fn
@@ -481,10 +482,10 @@ class TeamPlanner:
                 continue
             self._plan_bypass(t, ob)
 
-    def _plan_bypass(self, t: float, ob: object) -> None:
+    def _plan_bypass(self, t: float, ob: StationaryObstacle) -> None:
         now = self.path(t)
-        circle = circumscribed_circle(ob.x_min, ob.x_max, ob.y_min, ob.y_max)  # type: ignore[attr-defined]
-        name = ob.name  # type: ignore[attr-defined]
+        circle = circumscribed_circle(ob.x_min, ob.x_max, ob.y_min, ob.y_max)
+        name = ob.name
         prim_i = self.path.geometry.index_at(now.s)
         prim = self.path.geometry.primitives[prim_i]
         c = np.asarray(circle.center)
@@ -508,7 +509,7 @@ class TeamPlanner:
                 side = choose_side(lat, self.avoid.side_rule, self.avoid.tie_side)
                 try:
                     bypass = bypass_primitives(p2, now.tangent, circle, self.avoid.safety_distance,
-                                               self.scenario.path.corner_radius, side)  # type: ignore[attr-defined]
+                                               self.scenario.path.corner_radius, side)
                 except ValueError as exc:
                     self._event(t, "bypass_unavailable", f"{name}: {exc}")
                     bypass = None

@@ -1,2 +1,4 @@
-"""The HIL link's bytes: MAVLink 2 framing and the messages of PX4's simulator interface, in
-memory, without sockets (the transports live with the gateway and the autopilot)."""
+"""The HIL link's bytes, in memory, without sockets (the transports live with the gateway and
+the autopilot): :mod:`.framing` (MAVLink 2 frames: CRC, encoder, readers, the resynchronising
+parser; message-agnostic) and :mod:`.messages` (the messages of PX4's simulator interface and
+``GLOBAL_POSITION_INT`` to and from SI values)."""

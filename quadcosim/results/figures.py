@@ -38,6 +38,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 from matplotlib.patches import Rectangle as RectPatch
 
+from quadcosim.core.schema.scenario import Scenario, StationaryObstacle  # noqa: E402
 from quadcosim.results import metrics as M  # noqa: E402
 from quadcosim.results.load import Run, VehicleRun  # noqa: E402
 
@@ -101,40 +102,24 @@ def _label(v: VehicleRun) -> str:
     return f"{v.name} ({v.role})"
 
 
-def velocity_limit(scenario: Mapping[str, object]) -> float:
-    """Per-axis velocity limit [m/s] of a scenario dict (``velocity_limit`` under ``path``,
-    ``leader_path`` or ``limits``, or at top level); the paper's 2 m/s by default."""
-    for section in ("path", "leader_path", "limits", "formation"):
-        s = scenario.get(section)
-        if isinstance(s, Mapping) and isinstance(s.get("velocity_limit"), (int, float)):
-            return float(s["velocity_limit"])
-    v = scenario.get("velocity_limit")
-    return float(v) if isinstance(v, (int, float)) else 2.0
+def velocity_limit(scenario: Scenario | None) -> float:
+    """Per-axis velocity limit [m/s] of the scenario's path; the paper's 2 m/s without a scenario."""
+    return scenario.path.velocity_limit if scenario is not None else 2.0
 
 
-def protected_distance(scenario: Mapping[str, object]) -> float | None:
-    """Protected distance [m] of a scenario dict (``avoidance.protected_distance``), or None."""
-    s = scenario.get("avoidance")
-    if isinstance(s, Mapping) and isinstance(s.get("protected_distance"), (int, float)):
-        return float(s["protected_distance"])
-    return None
+def protected_distance(scenario: Scenario | None) -> float | None:
+    """Protected distance [m] from moving obstacles (``avoidance.protected_distance``), or None."""
+    return scenario.avoidance.protected_distance if scenario is not None else None
 
 
-def member_distance(scenario: Mapping[str, object]) -> float | None:
+def member_distance(scenario: Scenario | None) -> float | None:
     """Least distance [m] team members keep from each other (``avoidance.member_distance``), or None."""
-    s = scenario.get("avoidance")
-    if isinstance(s, Mapping) and isinstance(s.get("member_distance"), (int, float)):
-        return float(s["member_distance"])
-    return None
+    return scenario.avoidance.member_distance if scenario is not None else None
 
 
-def safety_distance(scenario: Mapping[str, object]) -> float:
-    """Safety distance δ_d [m] added to an obstacle's circumscribed radius (``avoidance.safety_distance``; 0 if absent)."""
-    s = scenario.get("avoidance")
-    for key in ("safety_distance", "delta_d"):
-        if isinstance(s, Mapping) and isinstance(s.get(key), (int, float)):
-            return float(s[key])
-    return 0.0
+def safety_distance(scenario: Scenario | None) -> float:
+    """Safety distance δ_d [m] added to an obstacle's circumscribed radius (``avoidance.safety_distance``; 0 without a scenario)."""
+    return scenario.avoidance.safety_distance if scenario is not None else 0.0
 
 
 MODE_COLOURS = {"line": "tab:orange", "bypass": "tab:red", "resume": "tab:green", "takeoff": "tab:gray"}
@@ -206,7 +191,7 @@ def plot_control(run: Run, channel: str, path: str | Path) -> bool:
     return _finish(fig, ax, path, "t [s]", ylabel, f"{run.name}: {channel} control", ncols=2)
 
 
-def _draw_obstacles_xy(ax, scenario: Mapping[str, object]) -> None:
+def _draw_obstacles_xy(ax, scenario: Scenario | None) -> None:
     delta = safety_distance(scenario)
     for k, rect in enumerate(M.stationary_obstacles(scenario)):
         w, h = rect.x_max - rect.x_min, rect.y_max - rect.y_min
@@ -312,7 +297,7 @@ def plot_separation(run: Run, path: str | Path) -> bool:
         ax = axes[1]
         for j, (name, ob) in enumerate(others):
             for a in team:
-                if isinstance(ob, M.Rectangle):
+                if isinstance(ob, StationaryObstacle):
                     t, d = a.t, M.rectangle_distance(ob, a.position())
                 else:
                     t, d = M.pair_distance(a, ob)
@@ -338,8 +323,7 @@ def plot_formation_error(run: Run, path: str | Path, settings: M.MetricSettings 
     followers = [v for v in run.team() if v.role == "follower" and v.reference() is not None]
     if leader is None or leader.reference() is None or not followers:
         return False
-    form = run.scenario.get("formation")
-    frame = str(form.get("frame", "world")) if isinstance(form, Mapping) else "world"
+    frame = M.formation_frame(run.scenario)
     slots = M.nominal_offsets(run.scenario, [v.name for v in run.team() if v.role == "follower"])
     fig = _new()
     ax = fig.add_subplot()
@@ -370,13 +354,11 @@ def plot_disturbance(run: Run, path: str | Path) -> bool:
     fig = _new((8.0, 5.5))
     ax_d, ax_e = fig.subplots(2, 1, sharex=True, height_ratios=(1, 3))
     colour = {v.name: _colour(run, v) for v in run.vehicles}
-    entries = run.scenario.get("disturbances")
-    for d, entry in zip(dists, _sorted_disturbance_entries(entries)):
-        force = entry.get("force") if isinstance(entry, Mapping) else None
-        mag = float(np.linalg.norm(np.asarray(force, dtype=float))) if isinstance(force, list) else 1.0
-        c = colour.get(d.vehicle or "", "k")
+    for d in dists:
+        mag = float(np.linalg.norm(np.asarray(d.force, dtype=float)))
+        c = colour.get(d.vehicle, "k")
         ax_d.plot([d.time, d.time, d.time + d.duration, d.time + d.duration], [0.0, mag, mag, 0.0], color=c, lw=1.2,
-                  label=d.vehicle or "every vehicle")
+                  label=d.vehicle)
         ax_e.axvline(d.time, color=c, lw=0.6, ls=":")
     ax_d.set_ylabel("|F| [N]")
     ax_d.legend(loc="best", ncols=3)
@@ -388,18 +370,6 @@ def plot_disturbance(run: Run, path: str | Path) -> bool:
     ax_e.legend(loc="best")
     save(fig, path)
     return True
-
-
-def _sorted_disturbance_entries(entries: object) -> list[object]:
-    """Scenario disturbance tables in the order of :func:`quadcosim.results.metrics.scenario_disturbances`."""
-    if not isinstance(entries, list):
-        return []
-    keyed = []
-    for e in entries:
-        if isinstance(e, Mapping):
-            t = next((e[k] for k in ("time", "t", "start", "t_start") if k in e), 0.0)
-            keyed.append(((float(t), str(e.get("vehicle") or "")), e))
-    return [e for _, e in sorted(keyed, key=lambda x: x[0])]
 
 
 def draw_run_figures(run: Run, out_dir: str | Path) -> list[FigureInfo]:

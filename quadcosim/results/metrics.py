@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadcosim.core.schema.scenario import Disturbance, Scenario, StationaryObstacle
 from quadcosim.results.layout import METRICS_FILE
 
 from quadcosim.results.load import Run, VehicleRun
@@ -282,16 +283,15 @@ def convergence_time(t: np.ndarray, err_norm: np.ndarray, band: float, hold: flo
     return None
 
 
-def nominal_offsets(scenario: Mapping[str, object], follower_names: Sequence[str]) -> dict[str, np.ndarray]:
+def nominal_offsets(scenario: Scenario | None, follower_names: Sequence[str]) -> dict[str, np.ndarray]:
     """Follower name → its slot offset (3,) [m] from the scenario's ``formation.offsets``.
 
     Offsets are given in the order of the followers in the scenario's team (``follower_names``
-    is that order). Empty when the scenario gives no offsets (e.g. a ``line`` formation) or their
-    count does not match.
+    is that order). Empty without a scenario, when it gives no offsets (a ``line`` formation) or
+    when their count does not match.
     """
-    form = scenario.get("formation")
-    raw = form.get("offsets") if isinstance(form, Mapping) else None
-    if not isinstance(raw, list) or len(raw) != len(follower_names):
+    raw = scenario.formation.offsets if scenario is not None else ()
+    if not raw or len(raw) != len(follower_names):
         return {}
     out = {}
     for name, o in zip(follower_names, raw):
@@ -299,6 +299,11 @@ def nominal_offsets(scenario: Mapping[str, object], follower_names: Sequence[str
         v[: len(o)] = np.asarray(o, dtype=float)[:3]
         out[name] = v
     return out
+
+
+def formation_frame(scenario: Scenario | None) -> str:
+    """The frame of the scenario's formation offsets (``world`` without a scenario)."""
+    return scenario.formation.frame if scenario is not None else "world"
 
 
 def slot_error(leader: VehicleRun, follower: VehicleRun, offset: Sequence[float], frame: str = "world") -> tuple[np.ndarray, np.ndarray]:
@@ -343,8 +348,7 @@ def formation_metrics(run: Run, settings: MetricSettings) -> dict[str, object]:
     followers = [v for v in run.team() if v.role == "follower" and v.reference() is not None]
     if leader is None or not followers or leader.reference() is None:
         return {}
-    form = run.scenario.get("formation")
-    frame = str(form.get("frame", "world")) if isinstance(form, Mapping) else "world"
+    frame = formation_frame(run.scenario)
     order = [v.name for v in run.team() if v.role == "follower"]
     slots = nominal_offsets(run.scenario, order)
     per: dict[str, object] = {}
@@ -418,20 +422,7 @@ def separation_metrics(vehicles: Sequence[VehicleRun]) -> dict[str, object]:
     return {"min_distance_m": best[0], "pair": best[1], "t_s": best[2], "pairs": pairs}
 
 
-@dataclass(frozen=True)
-class Rectangle:
-    """A stationary obstacle: the box x_min..x_max × y_min..y_max [m, NED], from the ground up to
-    ``height`` [m above home] (None: unbounded in height)."""
-
-    name: str
-    x_min: float
-    x_max: float
-    y_min: float
-    y_max: float
-    height: float | None = None
-
-
-def rectangle_distance(rect: Rectangle, position: np.ndarray) -> np.ndarray:
+def rectangle_distance(rect: StationaryObstacle, position: np.ndarray) -> np.ndarray:
     """Distance [m] from points (N, 3) NED to a rectangle obstacle (0 inside it).
 
     Horizontal distance to the rectangle; if the obstacle has a height and the point is above it
@@ -444,30 +435,9 @@ def rectangle_distance(rect: Rectangle, position: np.ndarray) -> np.ndarray:
     return np.sqrt(dx * dx + dy * dy + dv * dv)
 
 
-def stationary_obstacles(scenario: Mapping[str, object]) -> list[Rectangle]:
-    """Rectangles of a scenario dict (``[[obstacles]]`` tables with ``x_min x_max y_min y_max`` [m]
-    and optionally ``name`` and ``height`` [m]; also read from ``obstacles.stationary``)."""
-    entries: object = scenario.get("obstacles")
-    if isinstance(entries, Mapping):
-        entries = entries.get("stationary")
-    out = []
-    for k, e in enumerate(entries if isinstance(entries, list) else []):
-        if not isinstance(e, Mapping):
-            continue
-        try:
-            out.append(
-                Rectangle(
-                    name=str(e.get("name", f"obstacle_{k + 1}")),
-                    x_min=float(e["x_min"]), x_max=float(e["x_max"]),
-                    y_min=float(e["y_min"]), y_max=float(e["y_max"]),
-                    height=float(e["height"]) if e.get("height") is not None else None,
-                )
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(
-                f"obstacles[{k}]: needs numbers x_min, x_max, y_min, y_max [m] ({exc})"
-            ) from None
-    return out
+def stationary_obstacles(scenario: Scenario | None) -> tuple[StationaryObstacle, ...]:
+    """The scenario's stationary obstacles (none without a scenario)."""
+    return scenario.obstacles if scenario is not None else ()
 
 
 def obstacle_metrics(run: Run) -> dict[str, object]:
@@ -507,31 +477,11 @@ def obstacle_metrics(run: Run) -> dict[str, object]:
 # disturbances
 
 
-@dataclass(frozen=True)
-class Disturbance:
-    """An applied disturbance: on ``vehicle`` (None: every team vehicle) from ``time`` [s] for ``duration`` [s]."""
-
-    vehicle: str | None
-    time: float
-    duration: float = 0.0
-
-
-def scenario_disturbances(scenario: Mapping[str, object]) -> list[Disturbance]:
-    """Disturbances of a scenario dict: a ``disturbances`` list of tables with ``vehicle`` and
-    ``time`` (or ``t``/``start``) [s] and optional ``duration`` [s]."""
-    entries = scenario.get("disturbances")
-    if isinstance(entries, Mapping):
-        entries = entries.get("events", entries.get("impulses"))
-    out = []
-    for k, e in enumerate(entries if isinstance(entries, list) else []):
-        if not isinstance(e, Mapping):
-            continue
-        t = next((e[key] for key in ("time", "t", "start", "t_start") if key in e), None)
-        if t is None:
-            raise ValueError(f"disturbances[{k}]: needs a start time 'time' [s]")
-        vehicle = e.get("vehicle")
-        out.append(Disturbance(str(vehicle) if vehicle is not None else None, float(t), float(e.get("duration", 0.0))))
-    return sorted(out, key=lambda d: (d.time, d.vehicle or ""))
+def scenario_disturbances(scenario: Scenario | None) -> list[Disturbance]:
+    """The scenario's disturbances sorted by start time, then vehicle (none without a scenario)."""
+    if scenario is None:
+        return []
+    return sorted(scenario.disturbances, key=lambda d: (d.time, d.vehicle))
 
 
 def rejection_time(
@@ -612,7 +562,7 @@ def disturbance_metrics(run: Run, settings: MetricSettings) -> list[dict[str, ob
     (:func:`tracking_error_norm`, :func:`rejection_time`)."""
     out = []
     for dist in scenario_disturbances(run.scenario):
-        targets = [v for v in run.vehicles if dist.vehicle in (None, v.name) and (dist.vehicle or v.role != "obstacle")]
+        targets = [v for v in run.vehicles if v.name == dist.vehicle]
         for v in targets:
             err = tracking_error_norm(v)
             if err is None:
@@ -725,9 +675,9 @@ def write_metrics(run: Run, settings: MetricSettings | None = None, out_dir: str
 
 
 __all__ = [
-    "MetricSettings", "Rectangle", "Disturbance", "rms", "integral", "resample",
+    "MetricSettings", "rms", "integral", "resample",
     "min_norm_piecewise_linear", "tracking_rmse", "tracking_error_norm", "attitude_stats",
-    "control_effort", "formation_error", "nominal_offsets", "slot_error", "convergence_time", "formation_metrics",
+    "control_effort", "formation_error", "formation_frame", "nominal_offsets", "slot_error", "convergence_time", "formation_metrics",
     "pair_distance", "min_pair_distance", "separation_metrics", "rectangle_distance",
     "stationary_obstacles", "obstacle_metrics", "scenario_disturbances", "rejection_time",
     "disturbance_metrics", "mode_intervals", "round_floats", "compute_metrics", "write_metrics",

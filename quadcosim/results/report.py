@@ -9,6 +9,7 @@ import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from quadcosim.core.schema.scenario import Scenario
 from quadcosim.results import figures as F
 from quadcosim.results import metrics as M
 from quadcosim.results.layout import FIGURES_DIR, REPORT_FILE
@@ -18,19 +19,9 @@ COMPARISON_DIR = "figures"
 ANGLE_SYMBOL = {"phi": "φ", "theta": "θ"}
 
 
-def controller_name(scenario: Mapping[str, object]) -> str | None:
-    """The inner-loop controller a scenario dict names (``controller`` as a string, or
-    ``controller.inner_loop`` / ``control.inner_loop``), or None."""
-    c = scenario.get("controller")
-    if isinstance(c, str):
-        return c
-    for section in ("controller", "control"):
-        s = scenario.get(section)
-        if isinstance(s, Mapping):
-            for key in ("inner_loop", "inner", "attitude", "name"):
-                if isinstance(s.get(key), str):
-                    return str(s[key])
-    return None
+def controller_name(scenario: Scenario | None) -> str | None:
+    """The inner-loop controller the scenario flew (None without a scenario)."""
+    return scenario.controller if scenario is not None else None
 
 
 def run_labels(runs: Sequence[Run]) -> list[str]:
@@ -157,8 +148,8 @@ def write_report(run: Run, out_dir: str | Path | None = None, settings: M.Metric
     drawn = F.draw_run_figures(run, out_dir / FIGURES_DIR)
     m = M.compute_metrics(run, settings)
     lines = [f"# {run.name}", ""]
-    desc = run.scenario.get("description")
-    if isinstance(desc, str) and desc:
+    desc = run.scenario.description if run.scenario is not None else ""
+    if desc:
         lines += [desc.strip(), ""]
     ctrl = controller_name(run.scenario)
     lines += [

@@ -32,13 +32,10 @@ Real time, pause and speed
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import shutil
 import signal
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -53,10 +50,13 @@ from quadcosim.results import load
 
 from quadcosim.core import waiting
 from quadcosim.gateway.control import MAX_SPEED
-from quadcosim.core.schema.scenario import Scenario, dump_scenario, load_scenario, replace_in
-
-#: slowest real-time speed the terminal keys go down to [sim s per wall s]
-MIN_SPEED = 1.0 / 1024.0
+from quadcosim.run.keys import TerminalKeys, key_command
+from quadcosim.run.processes import (
+    Proc, StartFailure, describe_exit, read_json, start_process, stop_all, wait_ready, wait_status,
+)
+from quadcosim.core.schema.gateway import GatewayConfig, InitialState, SensorConfig, VehicleConfig, dump_config
+from quadcosim.core.schema.run import RunConfig, dump_run_config
+from quadcosim.core.schema.scenario import Scenario, TeamVehicle, dump_scenario, load_scenario, replace_in
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +65,6 @@ WORK_DIR = ".run"
 #: timing-dependent repeats on a loaded machine (re-sends only cover lost answers)
 RESEND_AFTER = 1.0
 GIVE_UP_AFTER = 30.0
-READY_TIMEOUT = 60.0
 
 
 class RunError(RuntimeError):
@@ -90,76 +89,55 @@ class RunResult:
 # -- configs ----------------------------------------------------------------------------------
 
 
-def _vehicle_table(scenario: Scenario, index: int) -> dict:
-    """The gateway's [[vehicle]] table of scenario vehicle ``index`` (team first, then obstacles)."""
+def _vehicle_config(scenario: Scenario, index: int) -> VehicleConfig:
+    """The gateway's vehicle of scenario vehicle ``index`` (team first, then obstacles)."""
     v = scenario.vehicles[index]
     sysid = index + 1
-    is_team = index < len(scenario.team)
-    velocity, rates = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-    if is_team and v.initial is not None:
+    zero = (0.0, 0.0, 0.0)
+    if isinstance(v, TeamVehicle) and v.initial is not None:
         # a start state off the reference: the references still come from position and yaw
-        position = [float(a + b) for a, b in zip(v.position, v.initial.offset)]
-        euler = [float(a) for a in v.initial.euler]
-        velocity = [float(a) for a in v.initial.velocity]
-        rates = [float(a) for a in v.initial.rates]
-    elif is_team:
-        position = list(v.position)
-        euler = [0.0, 0.0, float(v.yaw)]
+        initial = InitialState(position=tuple(a + b for a, b in zip(v.position, v.initial.offset)),
+                               euler=v.initial.euler, velocity=v.initial.velocity, rates=v.initial.rates)
+    elif isinstance(v, TeamVehicle):
+        initial = InitialState(position=v.position, euler=(0.0, 0.0, v.yaw), velocity=zero, rates=zero)
     else:
         x, y = v.waypoints[0]
-        position = [float(x), float(y), -float(v.altitude)]
-        euler = [0.0, 0.0, 0.0]
-    table = {
-        "instance": index,
-        "sysid": sysid,
-        "name": v.name,
-        "vehicle": v.vehicle,
-        "plant": {k: float(x) for k, x in v.plant},
-        "initial": {"position": position, "euler": euler, "velocity": velocity, "rates": rates},
-        "sensors": {"noise": bool(scenario.sensors.noise)},
-        "telemetry": str(Path(layout.RAW_DIR) / f"{sysid}_{v.name}.plant.csv"),
-        "tlog": str(Path(layout.MAVLINK_DIR) / f"{sysid}_{v.name}.tlog"),
-        "telemetry_every": int(scenario.results.decimation),
-        "disturbance": [
-            {"kind": d.kind, "time": float(d.time), "duration": float(d.duration),
-             "force": list(d.force), "torque": list(d.torque)}
-            for d in scenario.disturbances if d.vehicle == v.name
-        ],
-    }  # fmt: skip
-    return table
+        initial = InitialState(position=(x, y, -v.altitude), euler=zero, velocity=zero, rates=zero)
+    return VehicleConfig(
+        instance=index, sysid=sysid, name=v.name, vehicle=v.vehicle, plant=v.plant, initial=initial,
+        sensors=SensorConfig(noise=scenario.sensors.noise), wind=scenario.wind,
+        disturbances=tuple(d.event() for d in scenario.disturbances if d.vehicle == v.name),
+        telemetry=Path(layout.RAW_DIR) / f"{sysid}_{v.name}.plant.csv",
+        tlog=Path(layout.MAVLINK_DIR) / f"{sysid}_{v.name}.tlog",
+        telemetry_every=scenario.results.decimation,
+    )  # fmt: skip
+
+
+def _groups(n: int, processes: int) -> list[list[int]]:
+    """Vehicle indices dealt out to ``processes`` gateway processes in contiguous groups."""
+    processes = max(1, min(int(processes), n))
+    return [list(range(n))[k * n // processes:(k + 1) * n // processes] for k in range(processes)]
 
 
 def gateway_configs(scenario: Scenario, offset: int, processes: int = 1, realtime: bool = False,
-                    speed: float = 1.0) -> list[dict]:  # fmt: skip
-    """One gateway config mapping per gateway process (vehicles dealt out in contiguous groups).
+                    speed: float = 1.0, fmu: Path | None = None,
+                    spin_wait: float = waiting.DEFAULT_SPIN) -> list[GatewayConfig]:  # fmt: skip
+    """One :class:`~quadcosim.core.schema.gateway.GatewayConfig` per gateway process (vehicles
+    dealt out in contiguous groups).
 
     Paths are relative to the results folder (the processes' working directory).
     """
-    n = len(scenario.vehicles)
-    processes = max(1, min(int(processes), n))
-    groups = [list(range(n))[k * n // processes:(k + 1) * n // processes] for k in range(processes)]
     out = []
-    for k, group in enumerate(groups):
-        out.append({
-            "gateway": {
-                "mode": "realtime" if realtime else "lockstep",
-                "speed": float(speed),
-                "dt": float(scenario.dt),
-                "port_offset": int(offset),
-                "resend_after": RESEND_AFTER,
-                "give_up_after": GIVE_UP_AFTER if not realtime else 3600.0,
-                "connect_timeout": 120.0,
-                "epoch_usec": int(round(scenario.epoch_unix * 1e6)),
-                "seed": int(scenario.seed),
-                "end_time": float(scenario.duration),
-                "ready_file": f"{WORK_DIR}/gateway{k}.ready.json",
-                "summary_file": f"{WORK_DIR}/gateway{k}.summary.json",
-            },
-            "home": {"lat": scenario.home.lat, "lon": scenario.home.lon, "alt": scenario.home.alt},
-            "wind": {"velocity": list(scenario.wind.velocity), "gust_std": float(scenario.wind.gust_std),
-                     "gust_tau": float(scenario.wind.gust_tau)},
-            "vehicle": [_vehicle_table(scenario, i) for i in group],
-        })  # fmt: skip
+    for k, group in enumerate(_groups(len(scenario.vehicles), processes)):
+        out.append(GatewayConfig(
+            vehicles=tuple(_vehicle_config(scenario, i) for i in group),
+            mode="realtime" if realtime else "lockstep", speed=speed, dt=scenario.dt, port_offset=offset,
+            resend_after=RESEND_AFTER, give_up_after=GIVE_UP_AFTER if not realtime else 3600.0,
+            connect_timeout=120.0, epoch_usec=int(round(scenario.epoch_unix * 1e6)), home=scenario.home,
+            seed=scenario.seed, end_time=scenario.duration, spin_wait=spin_wait, fmu=fmu,
+            ready_file=Path(WORK_DIR) / f"gateway{k}.ready.json", summary_file=Path(WORK_DIR) / f"gateway{k}.summary.json",
+            wind=scenario.wind,
+        ))  # fmt: skip
     return out
 
 
@@ -189,117 +167,6 @@ def resolve_offset(port_offset: int | str | None, scenario: Scenario) -> int:
 
 
 # -- processes ----------------------------------------------------------------------------------
-
-
-@dataclass
-class _Proc:
-    name: str
-    popen: subprocess.Popen
-    log_path: Path
-    peak_rss_kb: int = 0
-
-    def tail(self, n: int = 15) -> str:
-        try:
-            lines = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
-        except OSError:
-            return ""
-        return "\n".join(lines[-n:])
-
-    def sample_rss(self) -> None:
-        try:
-            with open(f"/proc/{self.popen.pid}/status", encoding="ascii") as f:
-                for line in f:
-                    if line.startswith("VmRSS:"):
-                        self.peak_rss_kb = max(self.peak_rss_kb, int(line.split()[1]))
-                        break
-        except (OSError, ValueError):
-            pass
-
-
-def _describe_exit(rc: int) -> str:
-    if rc < 0:
-        try:
-            return f"was killed by signal {signal.Signals(-rc).name}"
-        except ValueError:
-            return f"was killed by signal {-rc}"
-    return f"exited with status {rc}"
-
-
-def _start(name: str, args: list[str], folder: Path, stdin: bool = False) -> _Proc:
-    log_path = folder / WORK_DIR / f"{name}.log"
-    logf = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 (the child holds it)
-    env = dict(os.environ)
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    try:
-        p = subprocess.Popen(
-            [sys.executable, *args], cwd=folder, stdout=logf, stderr=subprocess.STDOUT,
-            stdin=subprocess.PIPE if stdin else subprocess.DEVNULL, start_new_session=True, env=env,
-            text=True,
-        )  # fmt: skip
-    finally:
-        logf.close()
-    return _Proc(name, p, log_path)
-
-
-def _stop_all(procs: Sequence[_Proc], grace: float = 10.0) -> None:
-    """SIGINT every live process (each writes what it holds and exits), then SIGKILL stragglers."""
-    for p in procs:
-        if p.popen.poll() is None:
-            try:
-                p.popen.send_signal(signal.SIGINT)
-            except OSError:
-                pass
-    deadline = time.monotonic() + grace
-    for p in procs:
-        try:
-            p.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            log.warning("%s did not stop within %.0f s; killed", p.name, grace)
-            p.popen.kill()
-            p.popen.wait()
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-
-
-class _Keys:
-    """Keys from a terminal stdin, without echo or line buffering (real-time control)."""
-
-    def __init__(self) -> None:
-        self.active = False
-        if not sys.stdin.isatty():
-            return
-        import termios
-        import tty
-
-        self.fd = sys.stdin.fileno()
-        self.saved = termios.tcgetattr(self.fd)
-        tty.setcbreak(self.fd)
-        self.active = True
-
-    def read(self) -> str:
-        if not self.active:
-            return ""
-        import select
-
-        out = ""
-        while select.select([self.fd], [], [], 0)[0]:
-            ch = os.read(self.fd, 1)
-            if not ch:
-                break
-            out += ch.decode(errors="ignore")
-        return out
-
-    def close(self) -> None:
-        if self.active:
-            import termios
-
-            termios.tcsetattr(self.fd, termios.TCSADRAIN, self.saved)
-            self.active = False
 
 
 # -- the run ----------------------------------------------------------------------------------------
@@ -372,8 +239,87 @@ def run_scenario(
     """
     sc = prepare(scenario, controller, realtime, speed)
     offset = resolve_offset(port_offset, sc)
+    t_start = time.monotonic()
+    folder = _make_folder(Path(out), folder_name, sc)
+    flight = _Flight(sc, folder)
+    (folder / layout.SCENARIO_FILE).write_text(dump_scenario(sc), encoding="utf-8")
+    gw_files = _write_configs(flight, offset, gateway_processes, ground_links)
+    status = "done"
+    error: str | None = None
+    unexpected = False
+    previous = _signals_interrupt()
+    t_fly = time.monotonic()
+    try:
+        _launch(flight, gw_files)
+        t_fly = time.monotonic()
+        if progress:
+            from quadcosim.run.progress import ProgressBar
+
+            flight.bar = ProgressBar(sc.duration, label=f"{sc.name} ({sc.controller})")
+            if sc.mode == "realtime":
+                flight.keys = TerminalKeys()
+        error = _supervise(flight)
+    except StartFailure as exc:
+        error = str(exc)
+    except KeyboardInterrupt:
+        status = "interrupted"
+    except BaseException:
+        unexpected = True
+        raise
+    finally:
+        if flight.keys is not None:
+            flight.keys.close()
+        wall = time.monotonic() - t_fly
+        # a second Ctrl-C or a SIGTERM must not leave processes behind or the folder half written
+        _ignore_signals()
+        stop_all(flight.procs)
+        if unexpected:
+            _restore_signals(previous)
+        if flight.bar is not None:
+            flight.bar.finish(float(flight.last.get("t", 0.0)))
+    try:
+        if error is not None:
+            status = "failed"
+        return _finish(flight, status, error, write_results, wall, time.monotonic() - t_start, len(gw_files))
+    finally:
+        _restore_signals(previous)
+
+
+@dataclass
+class _Flight:
+    """The processes of one run's flight and what the supervisor has seen of it."""
+
+    scenario: Scenario
+    folder: Path
+    gateways: list[Proc] = field(default_factory=list)
+    controller: Proc | None = None
+    pilots: list[Proc] = field(default_factory=list)
+    #: the controller process's latest status (``t`` [s], ``steps``, ``phase`` …)
+    last: dict = field(default_factory=dict)
+    bar: object | None = None
+    keys: TerminalKeys | None = None
+
+    @property
+    def work(self) -> Path:
+        """The private work folder (configs, logs, status)."""
+        return self.folder / WORK_DIR
+
+    @property
+    def status_file(self) -> Path:
+        return self.work / "status.json"
+
+    @property
+    def procs(self) -> list[Proc]:
+        return [*self.gateways, *([self.controller] if self.controller is not None else []), *self.pilots]
+
+    def start(self, name: str, args: list[str], stdin: bool = False) -> Proc:
+        return start_process(name, args, self.folder, self.work / f"{name}.log", stdin=stdin)
+
+
+def _make_folder(out: Path, folder_name: str | None, sc: Scenario) -> Path:
+    """The run's results folder with its subfolders and its private work folder."""
     if folder_name:
-        folder = Path(out) / folder_name
+        folder = out / folder_name
         if folder.exists():
             raise ValueError(f"results folder {folder} exists already; choose another name or remove it")
         for sub in (layout.TELEMETRY_DIR, layout.MAVLINK_DIR, layout.RAW_DIR, layout.FIGURES_DIR):
@@ -381,26 +327,26 @@ def run_scenario(
     else:
         folder = layout.create_run_folder(out, sc.name)
     folder = folder.resolve()
-    work = folder / WORK_DIR
-    work.mkdir()
-    (folder / layout.SCENARIO_FILE).write_text(dump_scenario(sc), encoding="utf-8")
+    (folder / WORK_DIR).mkdir()
+    return folder
 
-    from quadcosim.controller.autopilot.run_config import RunConfig, dump_run_config
+
+def _write_configs(flight: _Flight, offset: int, gateway_processes: int, ground_links: bool) -> list[Path]:
+    """Write each gateway process's config and the controller processes' run config into the
+    work folder; return the gateway configs' paths."""
     from quadcosim.fmu.build import ensure_fmu
-    from quadcosim.gateway.config import config_from_mapping, dump_config
 
+    sc = flight.scenario
     fmu = ensure_fmu()  # built once here, not by every gateway process at once
-    gw_mappings = gateway_configs(sc, offset, gateway_processes, sc.mode == "realtime", sc.speed)
+    n_gateways = len(_groups(len(sc.vehicles), gateway_processes))
     # the gateways and the team spin when each has a core; the obstacle pilots (a small share of
     # the work, their UAVs stepped apart from the team's) only when every process has one
-    spin = lockstep_spin(len(gw_mappings) + 1)
-    pilot_spin = lockstep_spin(len(gw_mappings) + 1 + (1 if sc.moving_obstacles else 0))
+    spin = lockstep_spin(n_gateways + 1)
+    pilot_spin = lockstep_spin(n_gateways + 1 + (1 if sc.moving_obstacles else 0))
     gw_files = []
-    for k, mapping in enumerate(gw_mappings):
-        mapping["gateway"]["fmu"] = str(fmu)
-        mapping["gateway"]["spin_wait"] = spin
-        cfg = config_from_mapping(mapping, f"gateway config {k}")
-        path = work / f"gateway{k}.toml"
+    for k, cfg in enumerate(gateway_configs(sc, offset, gateway_processes, sc.mode == "realtime", sc.speed,
+                                            fmu=Path(fmu), spin_wait=spin)):  # fmt: skip
+        path = flight.work / f"gateway{k}.toml"
         path.write_text(dump_config(cfg), encoding="utf-8")
         gw_files.append(path)
     run_cfg = RunConfig(
@@ -409,62 +355,33 @@ def run_scenario(
         frame_timeout=GIVE_UP_AFTER if sc.mode == "lockstep" else 3600.0, ground_links=ground_links,
         spin_wait=spin, pilot_spin_wait=pilot_spin,
     )  # fmt: skip
-    (work / "run.toml").write_text(dump_run_config(run_cfg), encoding="utf-8")
+    (flight.work / "run.toml").write_text(dump_run_config(run_cfg), encoding="utf-8")
+    return gw_files
 
-    procs: list[_Proc] = []
-    gateways: list[_Proc] = []
-    status = "done"
-    error: str | None = None
-    bar = None
-    keys = None
-    t_start = time.monotonic()
-    t_fly = t_start
-    last: dict = {}
-    unexpected = False
-    try:
-        for k, path in enumerate(gw_files):
-            p = _start(f"gateway{k}", _gateway_command(path.relative_to(folder), sc.mode == "realtime"), folder,
-                       stdin=sc.mode == "realtime")  # fmt: skip
-            gateways.append(p)
-            procs.append(p)
-        _wait_ready(gateways, [work / f"gateway{k}.ready.json" for k in range(len(gw_files))])
-        controller_p = _start("controller", ["-m", "quadcosim.controller.autopilot.team_flight", "--config", f"{WORK_DIR}/run.toml"], folder)
-        procs.append(controller_p)
-        pilots = []
-        if sc.moving_obstacles:
-            # the team must listen for broadcasts before the first one goes out
-            _wait_status(controller_p, work / "status.json", ("connecting", "flying"))
-            pilots.append(_start("obstacle_pilot", ["-m", "quadcosim.controller.autopilot.obstacle_pilots", "--config", f"{WORK_DIR}/run.toml"], folder))
-            procs.extend(pilots)
-        t_fly = time.monotonic()
-        if progress:
-            from quadcosim.run.progress import ProgressBar
 
-            bar = ProgressBar(sc.duration, label=f"{sc.name} ({sc.controller})")
-        if sc.mode == "realtime" and progress:
-            keys = _Keys()
-        error = _supervise(sc, procs, gateways, controller_p, pilots, work / "status.json", bar, keys, last)
-    except _Failure as exc:
-        error = str(exc)
-    except KeyboardInterrupt:
-        status = "interrupted"
-    except BaseException:
-        unexpected = True
-        raise
-    finally:
-        if keys is not None:
-            keys.close()
-        wall = time.monotonic() - t_fly
-        # a second Ctrl-C must not leave processes behind or the folder half written
-        previous = _ignore_sigint()
-        _stop_all(procs)
-        if unexpected:
-            _restore_sigint(previous)
-        if bar is not None:
-            bar.finish(float(last.get("t", 0.0)))
-    if error is not None:
-        status = "failed"
-    st = _read_json(work / "status.json")
+def _launch(flight: _Flight, gw_files: Sequence[Path]) -> None:
+    """Start the gateways, wait until they listen, then the controller and the obstacle pilots."""
+    realtime = flight.scenario.mode == "realtime"
+    for k, path in enumerate(gw_files):
+        flight.gateways.append(flight.start(f"gateway{k}", _gateway_command(path.relative_to(flight.folder), realtime),
+                                            stdin=realtime))  # fmt: skip
+    wait_ready(flight.gateways, [flight.work / f"gateway{k}.ready.json" for k in range(len(gw_files))])
+    run_toml = f"{WORK_DIR}/run.toml"
+    flight.controller = flight.start("controller", ["-m", "quadcosim.controller.autopilot.team_flight", "--config", run_toml])
+    if flight.scenario.moving_obstacles:
+        # the team must listen for broadcasts before the first one goes out
+        wait_status(flight.controller, flight.status_file, ("connecting", "flying"))
+        flight.pilots.append(flight.start("obstacle_pilot",
+                                          ["-m", "quadcosim.controller.autopilot.obstacle_pilots", "--config", run_toml]))
+
+
+def _finish(flight: _Flight, status: str, error: str | None, write_results: bool, wall: float, total: float,
+            n_gateways: int) -> RunResult:  # fmt: skip
+    """After the processes have stopped: the results (also of a partial flight), ``timing.json``,
+    the work folder removed after a good run; raises RunError for a failed one."""
+    sc, folder = flight.scenario, flight.folder
+    st = read_json(flight.status_file)
+    last = flight.last
     sim_t = float(st.get("t", 0.0)) if st.get("phase") == "done" else float(last.get("t", st.get("t", 0.0)) or 0.0)
     report = None
     try:
@@ -475,115 +392,86 @@ def run_scenario(
         if error is None and status == "done":
             error = f"the flight finished but its results could not be written: {exc}"
             status = "failed"
-    timing = _timing(sc, st, wall, sim_t, procs, len(gw_files), time.monotonic() - t_start)
+    timing = _timing(sc, st, wall, sim_t, flight.procs, n_gateways, total)
     # The real-time factor is that of the flight: from the controller's first exchange to its
     # last answer (as a simulator's is measured while it runs). Starting the processes,
     # connecting and writing the files are apart: process_wall_time_s (from starting the
     # controller process to its exit) and total_wall_time_s (the whole command).
-    flight = st.get("timing", {}).get("wall") if isinstance(st.get("timing"), dict) else None
-    flight_wall = float(flight) if isinstance(flight, (int, float)) and flight > 0 and status == "done" else wall
+    team = st.get("timing", {}).get("wall") if isinstance(st.get("timing"), dict) else None
+    flight_wall = float(team) if isinstance(team, (int, float)) and team > 0 and status == "done" else wall
     layout.write_timing(folder, wall_time_s=flight_wall, sim_time_s=sim_t, process_wall_time_s=wall, **timing)
     if status == "done":
-        shutil.rmtree(work, ignore_errors=True)
-    _restore_sigint(previous)
-    result = RunResult(folder, _read_json(folder / layout.TIMING_FILE), status, report)
+        shutil.rmtree(flight.work, ignore_errors=True)
     if error is not None:
         raise RunError(f"{error}\nresults so far (t = {sim_t:.2f} s of {sc.duration:g} s) are in {folder}", folder)
-    return result
+    return RunResult(folder, read_json(folder / layout.TIMING_FILE), status, report)
 
 
-def _ignore_sigint():
+def _on_term(signum, frame):  # noqa: ARG001
+    raise KeyboardInterrupt
+
+
+def _signals_interrupt():
+    """During the flight SIGTERM stops the run as Ctrl-C does (main thread only); returns what to restore."""
     if threading.current_thread() is not threading.main_thread():
         return None
-    return signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return {signal.SIGINT: signal.getsignal(signal.SIGINT), signal.SIGTERM: signal.signal(signal.SIGTERM, _on_term)}
 
 
-def _restore_sigint(previous) -> None:
+def _ignore_signals() -> None:
+    """While the processes stop and the results are written, SIGINT and SIGTERM wait."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def _restore_signals(previous) -> None:
     if previous is not None:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
-def _wait_ready(gateways: Sequence[_Proc], ready_files: Sequence[Path]) -> None:
-    deadline = time.monotonic() + READY_TIMEOUT
-    while True:
-        for p in gateways:
-            rc = p.popen.poll()
-            if rc is not None:
-                raise _Failure(f"{p.name} {_describe_exit(rc)} before it was ready:\n{p.tail()}")
-        if all(f.exists() for f in ready_files):
-            return
-        if time.monotonic() > deadline:
-            raise _Failure(f"gateways not ready after {READY_TIMEOUT:g} s")
-        time.sleep(0.02)
-
-
-def _wait_status(p: _Proc, status_file: Path, phases: Sequence[str]) -> None:
-    deadline = time.monotonic() + READY_TIMEOUT
-    while _read_json(status_file).get("phase") not in phases:
-        rc = p.popen.poll()
-        if rc is not None:
-            raise _Failure(f"{p.name} process {_describe_exit(rc)} before it was ready:\n{p.tail()}")
-        if time.monotonic() > deadline:
-            raise _Failure(f"{p.name} not ready after {READY_TIMEOUT:g} s")
-        time.sleep(0.02)
-
-
-class _Failure(Exception):
-    """A process failed while starting (turned into the run's error)."""
-
-
-def _supervise(sc: Scenario, procs, gateways, controller_p, pilots, status_file: Path, bar, keys, last: dict) -> str | None:
-    """Wait for the flight to end; return an error message if a process failed."""
+def _supervise(flight: _Flight) -> str | None:
+    """Wait for the flight to end, showing its progress and forwarding the terminal's keys;
+    return an error message if a process failed."""
     rss_next = 0.0
-    speed = sc.speed
+    speed = flight.scenario.speed
     paused = False
+    last = flight.last
     while True:
         now = time.monotonic()
         if now >= rss_next:
             rss_next = now + 0.5
-            for p in procs:
+            for p in flight.procs:
                 if p.popen.poll() is None:
                     p.sample_rss()
-        st = _read_json(status_file)
-        if st:
-            last.update(st)
-        for p in gateways:
+        last.update(read_json(flight.status_file))
+        for p in flight.procs:
             rc = p.popen.poll()
             if rc is not None and rc != 0:
-                return f"{p.name} {_describe_exit(rc)} at t ≈ {float(last.get('t', 0.0)):.2f} s:\n{p.tail()}"
-        for p in [controller_p, *pilots]:
-            rc = p.popen.poll()
-            if rc is not None and rc != 0:
-                return f"{p.name} process {_describe_exit(rc)} at t ≈ {float(last.get('t', 0.0)):.2f} s:\n{p.tail()}"
-        if controller_p.popen.poll() == 0 and all(p.popen.poll() is not None for p in pilots):
+                kind = "" if p in flight.gateways else " process"
+                return f"{p.name}{kind} {describe_exit(rc)} at t ≈ {float(last.get('t', 0.0)):.2f} s:\n{p.tail()}"
+        if flight.controller.popen.poll() == 0 and all(p.popen.poll() is not None for p in flight.pilots):
             return None
-        if bar is not None:
-            bar.update(float(last.get("t", 0.0)))
-        if keys is not None:
-            for ch in keys.read():
-                cmd = None
-                if ch == " ":
-                    paused = not paused
-                    cmd = "pause" if paused else "resume"
-                elif ch == "+":
-                    speed = min(speed * 2.0, MAX_SPEED)
-                    cmd = f"speed {speed:g}"
-                elif ch == "-":
-                    speed = max(speed / 2.0, MIN_SPEED)
-                    cmd = f"speed {speed:g}"
-                if cmd:
-                    for g in gateways:
-                        try:
-                            g.popen.stdin.write(cmd + "\n")
-                            g.popen.stdin.flush()
-                        except (OSError, ValueError):
-                            pass
-                    if bar is not None:
-                        bar.note = "PAUSED" if paused else f"speed x{speed:g}"
+        if flight.bar is not None:
+            flight.bar.update(float(last.get("t", 0.0)))
+        if flight.keys is not None:
+            for ch in flight.keys.read():
+                cmd, speed, paused = key_command(ch, speed, paused, MAX_SPEED)
+                if cmd is None:
+                    continue
+                for g in flight.gateways:
+                    try:
+                        g.popen.stdin.write(cmd + "\n")
+                        g.popen.stdin.flush()
+                    except (OSError, ValueError):
+                        pass
+                if flight.bar is not None:
+                    flight.bar.note = "PAUSED" if paused else f"speed x{speed:g}"
         time.sleep(0.05)
 
 
-def _timing(sc: Scenario, st: dict, wall: float, sim_t: float, procs: Sequence[_Proc], n_gw: int, total: float) -> dict:
+def _timing(sc: Scenario, st: dict, wall: float, sim_t: float, procs: Sequence[Proc], n_gw: int, total: float) -> dict:
     team = st.get("timing", {}) if isinstance(st.get("timing"), dict) else {}
     rss = {p.name: round(p.peak_rss_kb / 1024.0, 1) for p in procs}
     n = len(sc.vehicles)

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from quadcosim import cli
+from quadcosim.core.schema import scenario as S
 from quadcosim.core.schema.scenario import (
     Scenario,
     ScenarioError,
@@ -155,7 +156,8 @@ def test_wrong_types() -> None:
 def test_out_of_range_values_name_the_range() -> None:
     assert "allowed: a number in (0, 86400] s" in one_error(modified(duration=-1.0), "duration")
     assert "allowed: a number in [0.0001, 0.1] s" in one_error(modified(dt=0.5), "dt")
-    assert "allowed: a number in [-90, 90] deg" in one_error(modified(home={"lat": 91.0}), "home.lat")
+    # ±89°: the flat-earth conversion (quadcosim.core.geo.Home) is singular at the poles
+    assert "allowed: a number in [-89, 89] deg" in one_error(modified(home={"lat": 91.0}), "home.lat")
     assert "allowed: a number in [10, 1000] Hz" in one_error(
         modified(moving_obstacles=[{"name": "u", "waypoints": [[0, 0], [1, 0]], "speed": 1.0,
                                     "broadcast_rate": 5.0}]), "moving_obstacles[0].broadcast_rate")
@@ -269,18 +271,26 @@ def test_scenario_is_frozen() -> None:
         sc.duration = 3.0  # type: ignore[misc]
 
 
-def test_readme_documents_every_field() -> None:
-    import dataclasses
-
-    from quadcosim.core.schema import scenario as S
+def test_readme_tables_are_the_schemas() -> None:
+    from quadcosim.core.schema.docs import REGENERATE, readme_differences
+    from quadcosim.core.schema.messages import is_model, items_of, unwrap
 
     readme = (SCENARIOS / "README.md").read_text(encoding="utf-8")
-    classes = [S.Scenario, S.Home, S.TeamVehicle, S.Formation, S.LeaderPath, S.StationaryObstacle,
-               S.MovingObstacle, S.Avoidance, S.Disturbance, S.Wind, S.Sensors, S.Results, S.StartState]
-    missing = [f"{c.__name__}.{f.name}" for c in classes for f in dataclasses.fields(c)
-               if f"`{f.name}`" not in readme and f".{f.name}`" not in readme and f"[{f.name}]" not in readme
-               and f"[[{f.name}]]" not in readme and f"{f.name}." not in readme and f".{f.name}]" not in readme]
-    assert not missing
+    stale = readme_differences(readme)
+    assert not stale, (f"scenarios/README.md's key tables of {', '.join(stale)} differ from the schema "
+                       f"(quadcosim.core.schema); regenerate them with: {REGENERATE}")
+    # every table a scenario file can hold has its section (and so its generated table)
+    documented = {model for _, model in S.SECTIONS}
+    todo, seen = [S.Scenario], set()
+    while todo:
+        model = todo.pop()
+        seen.add(model)
+        for info in model.model_fields.values():
+            ann = unwrap(info.annotation)
+            sub = ann if is_model(ann) else unwrap(items_of(ann))
+            if is_model(sub) and sub not in seen:
+                todo.append(sub)
+    assert seen <= documented, seen - documented
 
 
 def test_optional_and_nested_values_round_trip() -> None:
@@ -310,13 +320,13 @@ def test_team_start_state_defaults_round_trips_and_reaches_the_gateway() -> None
     assert lead.initial.euler == (0.3, -0.2, 0.6)  # ψ defaults to the vehicle's yaw
     assert lead.initial.velocity == (0.0, 0.0, 0.0) and f2.initial is None
     assert loads_scenario(dump_scenario(sc)) == sc
-    gw = gateway_configs(sc, 0)[0]["vehicle"]
+    gw = [v.initial for v in gateway_configs(sc, 0)[0].vehicles]
     # the plant starts off the reference; the reference (scenario position, yaw) is unchanged
-    assert gw[0]["initial"] == {"position": [-2.0, 0.0, -9.5], "euler": [0.3, -0.2, 0.6],
-                                "velocity": [0.0, 0.0, 0.0], "rates": [0.0, 0.0, 1.0]}
-    assert gw[1]["initial"]["euler"] == [0.1, 0.0, -0.4] and gw[1]["initial"]["velocity"] == [1.0, 0.0, 0.0]
-    assert gw[2]["initial"] == {"position": [-5.0, -5.0, -10.0], "euler": [0.0, 0.0, 0.0],
-                                "velocity": [0.0, 0.0, 0.0], "rates": [0.0, 0.0, 0.0]}
+    assert (gw[0].position, gw[0].euler, gw[0].velocity, gw[0].rates) == (
+        (-2.0, 0.0, -9.5), (0.3, -0.2, 0.6), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    assert gw[1].euler == (0.1, 0.0, -0.4) and gw[1].velocity == (1.0, 0.0, 0.0)
+    assert (gw[2].position, gw[2].euler, gw[2].velocity, gw[2].rates) == (
+        (-5.0, -5.0, -10.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
 @pytest.mark.parametrize(

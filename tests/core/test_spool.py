@@ -70,3 +70,31 @@ def test_bad_arguments_are_refused(tmp_path):
         spool.RowSpool(tmp_path / "b.csv", ("t",), block_rows=0)
     with pytest.raises(ValueError, match="column 3"):
         spool.RowSpool(tmp_path / "c.csv", ("t", "m"), {3: ("a",)})
+
+
+def test_a_killed_writer_loses_at_most_its_last_rows_not_a_block(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import textwrap
+
+    path = tmp_path / "k.csv"
+    script = textwrap.dedent(f"""
+        import sys, time
+        from quadcosim.core import spool
+        sp = spool.RowSpool({str(path)!r}, ("t", "x"), block_rows=512)
+        for k in range(1000):           # about 2 s of rows, 2 ms apart: under two blocks
+            sp.add((k * 0.004, float(k)))
+            time.sleep(0.002)
+        print("added", flush=True)
+        time.sleep(60)                  # killed here, without closing
+    """)
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "added"
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert spool.recover(path)
+    lines = path.read_text().splitlines()[1:]
+    # at most the rows of one FLUSH_PERIOD and one look at the clock are lost (not up to a block of 512)
+    assert 1000 - (spool.FLUSH_PERIOD / 0.002 + spool._CLOCK_EVERY) <= len(lines) <= 1000
+    assert lines[0] == "0.0,0.0"

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import framing, messages
 from quadcosim.core.geo import DEFAULT_HOME, Home
 
 
@@ -35,7 +35,7 @@ class HoverLaw:
     g: float = 9.81
     omega_max: float = 600.0
 
-    def controls(self, s: hil.StateSample) -> list[float]:
+    def controls(self, s: messages.StateSample) -> list[float]:
         phi, theta, _ = s.euler
         az = -self.kp * (s.position[2] - self.z_ref) - self.kd * s.velocity[2]
         thrust = self.m * (self.g - az) / max(0.5, math.cos(phi) * math.cos(theta))
@@ -59,9 +59,9 @@ class HoverAutopilot:
     states: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.encoder = hil.Encoder(self.sysid, hil.AUTOPILOT_COMPONENT_ID)
-        self.parser = hil.FrameParser(accept_sysid=self.sysid)
-        self.last_state: hil.StateSample | None = None
+        self.encoder = framing.Encoder(self.sysid, messages.AUTOPILOT_COMPONENT_ID)
+        self.parser = framing.FrameParser(accept_sysid=self.sysid)
+        self.last_state: messages.StateSample | None = None
         self.sensors_seen = 0
         self.repeats = 0
         self.gps_seen = 0
@@ -86,7 +86,7 @@ class HoverAutopilot:
             self.sock.close()
             self.sock = None
 
-    def fly(self, until_t: float, answer: bool = True) -> hil.StateSample | None:
+    def fly(self, until_t: float, answer: bool = True) -> messages.StateSample | None:
         """Answer state frames until one stamped ≥ ``until_t`` [s] arrives (that one is not answered).
 
         Returns the last state received, or None when the gateway closed the link first.
@@ -100,14 +100,14 @@ class HoverAutopilot:
             if not data:
                 return self.last_state
             for frame in self.parser.feed(data):
-                if frame.msgid == hil.MSG_HIL_SENSOR:
+                if frame.msgid == messages.MSG_HIL_SENSOR:
                     self.sensors_seen += 1
-                elif frame.msgid == hil.MSG_HIL_GPS:
+                elif frame.msgid == messages.MSG_HIL_GPS:
                     self.gps_seen += 1
-                elif frame.msgid == hil.MSG_HEARTBEAT:
+                elif frame.msgid == messages.MSG_HEARTBEAT:
                     self.heartbeats_seen += 1
-                elif frame.msgid == hil.MSG_HIL_STATE_QUATERNION:
-                    s = hil.decode_hil_state_quaternion(frame.payload, self.home)
+                elif frame.msgid == messages.MSG_HIL_STATE_QUATERNION:
+                    s = messages.decode_hil_state_quaternion(frame.payload, self.home)
                     if s.time_usec == last_t:
                         self.repeats += 1
                     else:
@@ -119,8 +119,8 @@ class HoverAutopilot:
                     if answer:
                         self._answer(s)
 
-    def _answer(self, s: hil.StateSample) -> None:
-        frame = hil.encode_hil_actuator_controls(self.encoder, s.time_usec, self.law.controls(s))
+    def _answer(self, s: messages.StateSample) -> None:
+        frame = messages.encode_hil_actuator_controls(self.encoder, s.time_usec, self.law.controls(s))
         if self.before_answer is not None:
             frame = self.before_answer(self.answered, frame)
         self.answered += 1

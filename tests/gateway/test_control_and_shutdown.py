@@ -16,7 +16,7 @@ import pytest
 from gateway_support import make_config
 from hover_autopilot import HoverAutopilot
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import messages
 from quadcosim.gateway.cli import CONTROL_PREFIX, READY_PREFIX
 from quadcosim.gateway.config import dump_config
 from quadcosim.gateway.control import ControlError, LineBuffer, RealTimeControl
@@ -68,8 +68,8 @@ class _Recorder:
             if not data:
                 return
             for frame in ap.parser.feed(data):
-                if frame.msgid == hil.MSG_HIL_STATE_QUATERNION:
-                    s = hil.decode_hil_state_quaternion(frame.payload)
+                if frame.msgid == messages.MSG_HIL_STATE_QUATERNION:
+                    s = messages.decode_hil_state_quaternion(frame.payload)
                     with self.lock:
                         self.times.append((time.monotonic(), s.time_usec))
                     ap._answer(s)
@@ -162,7 +162,7 @@ def test_lockstep_end_closes_gracefully_so_the_last_frames_arrive(gateway, port_
     assert last.time_usec == 196_000
     ap._answer(last)  # the gateway steps to 0.2 s, sends its last frames and closes
     for _ in range(20):  # bytes the gateway will not read before it closes
-        ap.sock.sendall(hil.encode_heartbeat(ap.encoder, hil.autopilot_heartbeat(True)))
+        ap.sock.sendall(messages.encode_heartbeat(ap.encoder, messages.autopilot_heartbeat(True)))
     ap.sock.settimeout(5.0)
     data = b""
     while True:
@@ -171,7 +171,7 @@ def test_lockstep_end_closes_gracefully_so_the_last_frames_arrive(gateway, port_
             break
         data += chunk
     frames = ap.parser.feed(data)
-    states = [hil.decode_hil_state_quaternion(f.payload) for f in frames if f.msgid == hil.MSG_HIL_STATE_QUATERNION]
+    states = [messages.decode_hil_state_quaternion(f.payload) for f in frames if f.msgid == messages.MSG_HIL_STATE_QUATERNION]
     assert states and states[-1].time_usec == 200_000
     ap.close()
     assert g.join()["vehicles"][0]["t"] == pytest.approx(0.2)

@@ -10,7 +10,7 @@ import pytest
 from hover_autopilot import HoverLaw, HoverAutopilot
 from gateway_support import make_config
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import framing, messages
 from quadcosim.gateway.server import AutopilotTimeout
 
 
@@ -88,7 +88,7 @@ def test_an_autopilot_that_stops_answering_ends_the_run_with_a_clear_error(gatew
     ap.sock.settimeout(2.0)
     data = ap.sock.recv(1 << 20)  # the re-sent frames of t = 0.2 s queued up meanwhile (or EOF)
     frames = ap.parser.feed(data)
-    times = {hil.decode_hil_sensor(f.payload).time_usec for f in frames if f.msgid == hil.MSG_HIL_SENSOR}
+    times = {messages.decode_hil_sensor(f.payload).time_usec for f in frames if f.msgid == messages.MSG_HIL_SENSOR}
     assert times <= {200_000}
     ap.close()
 
@@ -102,18 +102,18 @@ def test_no_autopilot_at_all_times_out(gateway, port_offset):
 
 def _faulty(kind):
     """An answer rewriter that commits fault ``kind`` on answers 10 … 19."""
-    enc = hil.Encoder(1, 1)
+    enc = framing.Encoder(1, 1)
 
     def rewrite(step, frame):
         if not 10 <= step < 20:
             return frame
-        t = hil.decode_hil_actuator_controls(hil.FrameParser().feed(frame)[0].payload).time_usec
+        t = messages.decode_hil_actuator_controls(framing.FrameParser().feed(frame)[0].payload).time_usec
         if kind == "nan":
-            return hil.encode_hil_actuator_controls(enc, t, [math.nan, math.inf, -math.inf, 0.5])
+            return messages.encode_hil_actuator_controls(enc, t, [math.nan, math.inf, -math.inf, 0.5])
         if kind == "range":
-            return hil.encode_hil_actuator_controls(enc, t, [1.7, -0.3, 0.5, 0.5])
+            return messages.encode_hil_actuator_controls(enc, t, [1.7, -0.3, 0.5, 0.5])
         if kind == "wrong_sysid":
-            return hil.encode_hil_actuator_controls(hil.Encoder(7, 1), t, [1.0] * 4) + frame
+            return messages.encode_hil_actuator_controls(framing.Encoder(7, 1), t, [1.0] * 4) + frame
         if kind == "unknown_id":
             return bytes([0xFD, 4, 0, 0, 0, 1, 1, 0x39, 0x30, 0x00, 1, 2, 3, 4, 0, 0]) + frame
         if kind == "bad_crc":
@@ -123,8 +123,8 @@ def _faulty(kind):
         if kind == "truncated":
             return frame[:30] + frame
         if kind == "flood":
-            hb = hil.encode_heartbeat(enc, hil.autopilot_heartbeat(True))
-            stale = hil.encode_hil_actuator_controls(enc, max(t - 4000, 0), [0.0] * 4)
+            hb = messages.encode_heartbeat(enc, messages.autopilot_heartbeat(True))
+            stale = messages.encode_hil_actuator_controls(enc, max(t - 4000, 0), [0.0] * 4)
             return (hb + stale) * 200 + frame
         if kind == "random":
             return np.random.default_rng(step).bytes(300) + frame

@@ -9,11 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import framing, messages
 from quadcosim.gateway.config import config_from_mapping
 from quadcosim.gateway.server import end_step
 from quadcosim.gateway.vehicle import VehicleSim
-from quadcosim.gateway.wire import ActuatorReader, single_actuator_frame
 
 _control = st.one_of(st.floats(-2.0, 2.0, width=32), st.sampled_from([0.0, 1.0, math.nan, math.inf, -math.inf]))
 
@@ -21,21 +20,21 @@ _control = st.one_of(st.floats(-2.0, 2.0, width=32), st.sampled_from([0.0, 1.0, 
 @settings(max_examples=200, deadline=None)
 @given(controls=st.lists(_control, min_size=4, max_size=16), t_us=st.integers(0, 2**63 - 1), armed=st.booleans(),
        sysid=st.integers(1, 255))  # fmt: skip
-def test_actuator_reader_agrees_with_the_general_decoder(controls, t_us, armed, sysid):
-    frame = hil.encode_hil_actuator_controls(hil.Encoder(sysid, 1), t_us, controls, armed=armed)
-    quad = ActuatorReader(sysid).quad(frame)
-    payload = single_actuator_frame(frame, sysid)
-    assert payload is not None
+def test_the_answer_reader_agrees_with_the_general_decoder(controls, t_us, armed, sysid):
+    frame = messages.encode_hil_actuator_controls(framing.Encoder(sysid, 1), t_us, controls, armed=armed)
+    quad = messages.actuator_quad_reader(sysid).read(frame)
+    one = framing.single_frame(frame, framing.fast_path(sysid, (messages.MSG_HIL_ACTUATOR_CONTROLS, messages.MSG_HEARTBEAT)))
+    assert one is not None and one[0] == messages.MSG_HIL_ACTUATOR_CONTROLS
     if quad is None:  # only a frame shortened by trailing zeros may take the general path
         assert len(frame) < 93
         return
-    msg = hil.decode_hil_actuator_controls(payload)
+    msg = messages.decode_hil_actuator_controls(one[1])
     t, u0, u1, u2, u3, mode = quad
     assert (t, mode) == (msg.time_usec, msg.mode)
     assert [u0, u1, u2, u3] == pytest.approx(list(msg.controls[:4]), nan_ok=True, rel=0, abs=0)
-    assert ActuatorReader(sysid % 255 + 1).quad(frame) is None  # another system
-    assert ActuatorReader(sysid).quad(frame[:-1] + bytes([frame[-1] ^ 1])) is None  # bad CRC
-    assert ActuatorReader(sysid).quad(frame + frame) is None  # two frames
+    assert messages.actuator_quad_reader(sysid % 255 + 1).read(frame) is None  # another system
+    assert messages.actuator_quad_reader(sysid).read(frame[:-1] + bytes([frame[-1] ^ 1])) is None  # bad CRC
+    assert messages.actuator_quad_reader(sysid).read(frame + frame) is None  # two frames
 
 
 def _sim(tmp, name, mode, fmu_path):
@@ -46,19 +45,19 @@ def _sim(tmp, name, mode, fmu_path):
     return VehicleSim(cfg.vehicles[0], cfg, fmu_path)
 
 
-def _chunks(rnd: random.Random, enc: hil.Encoder, t_us: int, dt_us: int, u0: float) -> list[bytes]:
+def _chunks(rnd: random.Random, enc: framing.Encoder, t_us: int, dt_us: int, u0: float) -> list[bytes]:
     """This step's bytes from the autopilot: usually one good answer, sometimes a fault."""
     u = [u0 * (1.0 + 0.05 * rnd.uniform(-1.0, 1.0)) for _ in range(4)]
 
     def answer(controls=u, t=t_us, armed=True):  # noqa: ANN001, ANN202
-        return hil.encode_hil_actuator_controls(enc, t, controls, armed=armed)
+        return messages.encode_hil_actuator_controls(enc, t, controls, armed=armed)
 
     bad = list(u)
     bad[rnd.randrange(4)] = rnd.choice([math.nan, math.inf, -0.25, 1.5])
     return rnd.choice([
         [answer()], [answer()], [answer()], [answer(bad)], [answer(armed=False)],
         [answer(t=max(0, t_us - dt_us)), answer()], [answer(t=t_us + dt_us), answer()], [answer(), answer()],
-        [hil.encode_heartbeat(enc, hil.autopilot_heartbeat(True)), answer()],
+        [messages.encode_heartbeat(enc, messages.autopilot_heartbeat(True)), answer()],
     ])  # fmt: skip
 
 
@@ -68,7 +67,7 @@ def test_usual_answers_take_the_fast_path_with_the_general_paths_results(fmu_pat
     # gets every chunk in two pieces, so all of it goes through the resynchronising parser.
     whole, split = _sim(tmp_path, "whole", mode, fmu_path), _sim(tmp_path, "split", mode, fmu_path)
     rnd = random.Random(5)
-    enc = hil.Encoder(1, hil.AUTOPILOT_COMPONENT_ID)
+    enc = framing.Encoder(1, messages.AUTOPILOT_COMPONENT_ID)
     u0 = whole.hover_omega / whole.omega_max
     assert whole.sensor_frames() == split.sensor_frames()
     now = 100.0

@@ -10,7 +10,7 @@ import pytest
 
 from quadcosim.core import geo
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import messages
 from quadcosim.gateway.config import ConfigError, DisturbanceEvent, WindConfig, config_from_mapping, dump_config, load_config
 from quadcosim.gateway.disturbances import DisturbanceSchedule, WindModel
 from quadcosim.gateway.plant import OUTPUT_NAMES, Plant, PlantError
@@ -91,12 +91,12 @@ def test_sensors_at_rest_read_gravity_field_and_pressure():
     out = [0.0] * len(OUTPUT_NAMES)
     idx = {n: i for i, n in enumerate(OUTPUT_NAMES)}
     out[idx["acc_z"]] = -9.81
-    q = hil.euler_to_quaternion(0.0, 0.0, math.pi / 2)  # facing east
+    q = messages.euler_to_quaternion(0.0, 0.0, math.pi / 2)  # facing east
     for k, n in enumerate(("qw", "qx", "qy", "qz")):
         out[idx[n]] = q[k]
     out[idx["z"]] = -12.0
     values, fields = model.sensor_values(0, out)
-    assert fields == hil.FIELDS_ALL
+    assert fields == messages.FIELDS_ALL
     assert values[:6] == [0.0, 0.0, -9.81, 0.0, 0.0, 0.0]
     bn, be, bd = cfg.mag_field
     # facing east, body x points east and body y south
@@ -104,7 +104,7 @@ def test_sensors_at_rest_read_gravity_field_and_pressure():
     assert values[9] == pytest.approx(geo.isa_pressure(500.0))
     assert values[11] == pytest.approx(500.0)
     # next step 4 ms later: IMU due again, magnetometer (100 Hz) and barometer (50 Hz) not yet
-    assert model.sensor_values(4000, out)[1] == hil.FIELDS_ACCEL | hil.FIELDS_GYRO
+    assert model.sensor_values(4000, out)[1] == messages.FIELDS_ACCEL | messages.FIELDS_GYRO
 
 
 def test_sensor_noise_is_seeded_and_has_the_configured_spread():
@@ -119,11 +119,11 @@ def test_sensor_noise_is_seeded_and_has_the_configured_spread():
 
 
 def test_impulse_is_applied_exactly_whatever_the_step_alignment():
-    ev = DisturbanceEvent("impulse", time=0.0101, duration=0.0005, force=(10.0, 0.0, -4.0))
+    ev = DisturbanceEvent(kind="impulse", time=0.0101, duration=0.0005, force=(10.0, 0.0, -4.0))
     sched = DisturbanceSchedule([ev])
     total = sum(sched.over_step(k * 0.004, 0.004)[0][0] * 0.004 for k in range(10))
     assert total == pytest.approx(10.0 * 0.0005, rel=1e-12)
-    step = DisturbanceSchedule([DisturbanceEvent("step", 1.0, math.inf, torque=(0.0, 0.1, 0.0))])
+    step = DisturbanceSchedule([DisturbanceEvent(kind="step", time=1.0, duration=math.inf, torque=(0.0, 0.1, 0.0))])
     assert step.over_step(0.996, 0.004)[1] == (0.0, 0.0, 0.0)
     assert step.over_step(5.0, 0.004)[1] == (0.0, 0.1, 0.0)
 
@@ -157,7 +157,7 @@ def test_config_round_trips_and_errors_name_the_field(tmp_path):
         config_from_mapping({"gateway": {"mode": "fast", "dt": -1.0, "bogus": 1},
                              "vehicle": [{"instance": 0, "initial": {"position": [0, 0, 5]}}, {"instance": 0}]})  # fmt: skip
     text = str(exc.value)
-    for needle in ("gateway.mode: 'fast' is not a known choice; allowed: lockstep, realtime", "gateway.dt:",
+    for needle in ("gateway.mode: 'fast' is not allowed; allowed: lockstep, realtime", "gateway.dt:",
                    "gateway.bogus: unknown key", "vehicle[0].initial.position: z = 5 m is below the ground",
                    "vehicle[1].instance: 0 is also used by vehicle[0]"):  # fmt: skip
         assert needle in text

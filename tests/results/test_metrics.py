@@ -9,8 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from quadcosim.core.schema.scenario import Scenario, StationaryObstacle, parse_scenario
 from quadcosim.results import metrics as M
 from quadcosim.results.load import Run, VehicleRun
+
+
+def scenario(followers: int = 2, **sections: object) -> Scenario:
+    """A valid scenario of a leader and ``followers`` (f1, f2 …) with the given sections."""
+    team = [{"name": "leader", "role": "leader", "position": [0.0, 0.0]}]
+    team += [{"name": f"f{k + 1}", "role": "follower", "position": [-5.0, 5.0 * (-1) ** k]} for k in range(followers)]
+    return parse_scenario({"name": "small", "duration": 30.0, "path": {"kind": "straight", "length": 20.0},
+                           "team": team, **sections})
 
 
 def vehicle(name: str, role: str, t: np.ndarray, sysid: int = 1, **columns: np.ndarray) -> VehicleRun:
@@ -169,7 +178,7 @@ def test_separation_metrics_reports_the_closest_pair():
 
 
 def test_rectangle_distance_outside_inside_and_above():
-    r = M.Rectangle("box", 10.0, 20.0, -5.0, 5.0, height=10.0)
+    r = StationaryObstacle(name="box", x_min=10.0, x_max=20.0, y_min=-5.0, y_max=5.0, height=10.0)
     pts = np.array([
         [15.0, 0.0, -5.0],     # inside
         [23.0, 9.0, -5.0],     # beyond the corner (3, 4): 5 m
@@ -178,13 +187,16 @@ def test_rectangle_distance_outside_inside_and_above():
         [23.0, 9.0, -22.0],    # corner and 12 m above the top: √(25 + 144) = 13
     ])
     np.testing.assert_allclose(M.rectangle_distance(r, pts), [0.0, 5.0, 5.0, 2.0, 13.0], atol=1e-12)
-    unbounded = M.Rectangle("wall", 10.0, 20.0, -5.0, 5.0)
+    unbounded = StationaryObstacle(name="wall", x_min=10.0, x_max=20.0, y_min=-5.0, y_max=5.0)
     assert M.rectangle_distance(unbounded, pts)[3] == 0.0
 
 
-def test_stationary_obstacles_bad_entry_names_the_field():
-    with pytest.raises(ValueError, match=r"obstacles\[0\].*x_min"):
-        M.stationary_obstacles({"obstacles": [{"x_min": 1.0}]})
+def test_obstacles_and_disturbances_come_from_the_typed_scenario():
+    sc = scenario(obstacles=[{"name": "box", "x_min": 1.0, "x_max": 2.0, "y_min": 0.0, "y_max": 1.0}],
+                  disturbances=[{"vehicle": "f1", "time": 9.0}, {"vehicle": "leader", "time": 3.0, "kind": "step"}])
+    assert M.stationary_obstacles(sc) == sc.obstacles and M.stationary_obstacles(None) == ()
+    assert [(d.vehicle, d.time) for d in M.scenario_disturbances(sc)] == [("leader", 3.0), ("f1", 9.0)]
+    assert M.scenario_disturbances(None) == [] and M.nominal_offsets(None, ["f1"]) == {}
 
 
 def test_resample_is_exact_on_a_shared_clock_and_interpolates_otherwise():
@@ -242,9 +254,9 @@ def small_run(tmp_path: Path) -> Run:
         fpos = fref + (np.array(start) - fref[0]) * decay
         vs.append(vehicle(f"f{k + 1}", "follower", t, sysid=k + 2, x=fpos[:, 0], y=fpos[:, 1], z=fpos[:, 2],
                           x_ref=fref[:, 0], y_ref=fref[:, 1], z_ref=fref[:, 2]))
-    scenario = {"name": "small", "obstacles": [{"name": "box", "x_min": 5.0, "x_max": 7.0, "y_min": 20.0, "y_max": 22.0}],
-                "disturbances": [{"vehicle": "leader", "time": 12.0, "duration": 0.1}]}
-    return Run(folder=tmp_path, scenario=scenario, vehicles=tuple(vs))
+    sc = scenario(obstacles=[{"name": "box", "x_min": 5.0, "x_max": 7.0, "y_min": 20.0, "y_max": 22.0}],
+                  disturbances=[{"vehicle": "leader", "time": 12.0, "duration": 0.1}])
+    return Run(folder=tmp_path, scenario=sc, vehicles=tuple(vs))
 
 
 def test_compute_metrics_is_json_rounded_and_complete(tmp_path):
@@ -303,13 +315,13 @@ def test_convergence_is_to_the_nominal_slot_even_when_references_blend_the_join(
     slot = lref + [-5.0, 5.0, 0.0]
     join = np.clip(1.0 - t / 15.0, 0.0, 1.0)[:, None] * [12.0, 0.0, 0.0]
     L, F = _team(t, lref, slot + join, slot + join)
-    run = Run(tmp_path, {"formation": {"offsets": [[-5.0, 5.0, 0.0]]}}, (L, F))
+    run = Run(tmp_path, scenario(1, formation={"offsets": [[-5.0, 5.0, 0.0]]}), (L, F))
     f = M.formation_metrics(run, M.MetricSettings())
     assert f["followers"]["f1"]["rmse_m"] == 0.0
     assert f["followers"]["f1"]["converged_to"] == "nominal slot"
     assert f["t_converged_s"] == pytest.approx(14.375, abs=dt + 1e-9)
     # without offsets in the scenario the commanded geometry decides, and it is met from t = 0
-    run2 = Run(tmp_path, {}, (L, F))
+    run2 = Run(tmp_path, None, (L, F))
     assert M.formation_metrics(run2, M.MetricSettings())["t_converged_s"] == 0.0
 
 

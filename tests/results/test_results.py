@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import tomli_w
 
 from quadcosim import cli
 
@@ -22,6 +21,7 @@ from quadcosim.results import finish
 from quadcosim.results import layout
 from quadcosim.results import load
 from quadcosim.results import telemetry
+from quadcosim.core.schema.scenario import dump_scenario, parse_scenario
 from quadcosim.results.layout import CONTROL_COLUMNS, PLANT_OUTPUTS
 
 # ---- synthetic run folders --------------------------------------------------------------------
@@ -61,17 +61,18 @@ def make_run(root: Path, name: str = "synthetic", controller: str = "anfis", wob
     folder = layout.create_run_folder(root, name, dt.datetime(2024, 1, 1, 12, 0, 0))
     scenario = {
         "name": name, "description": "synthetic flight along x", "duration": T_END, "controller": controller,
-        "team": [{"name": "leader", "role": "leader"}, {"name": "follower1", "role": "follower"},
-                 {"name": "follower2", "role": "follower"}],
+        "team": [{"name": "leader", "role": "leader", "position": [0.0, 0.0]},
+                 {"name": "follower1", "role": "follower", "position": [-5.0, 5.0]},
+                 {"name": "follower2", "role": "follower", "position": [-5.0, -5.0]}],
         "formation": {"offsets": [[-5.0, 5.0, 0.0], [-5.0, -5.0, 0.0]]},
-        "path": {"velocity_limit": 2.0},
+        "path": {"kind": "straight", "length": 30.0, "velocity_limit": 2.0},
         "avoidance": {"protected_distance": 10.0, "member_distance": 5.0, "safety_distance": 5.0},
         "obstacles": [{"name": "box", "x_min": 12.0, "x_max": 16.0, "y_min": 15.0, "y_max": 19.0}],
         "moving_obstacles": [{"name": "intruder", "waypoints": [[40.0, 0.0], [0.0, 0.0]], "speed": 2.0, "altitude": 14.0}],
         "disturbances": [{"vehicle": "follower1", "kind": "impulse", "time": 8.0, "duration": 0.2,
                           "force": [2.0, 0.0, 0.0], "torque": [0.0, 0.0, 0.0]}],
     }
-    (folder / layout.SCENARIO_FILE).write_text(tomli_w.dumps(scenario), encoding="utf-8")
+    (folder / layout.SCENARIO_FILE).write_text(dump_scenario(parse_scenario(scenario)), encoding="utf-8")
     n = int(round(T_END / DT)) + 1
     offsets = {"leader": (0.0, 0.0), "follower1": (-5.0, 5.0), "follower2": (-5.0, -5.0)}
     for sysid, (vname, (ox, oy)) in enumerate(offsets.items(), start=1):
@@ -198,7 +199,7 @@ def test_load_run_roles_arrays_and_scenario(tmp_path):
     assert leader.data["x_ref"][10] == 1.5 * (10 * DT)
     assert leader.text["mode"][0] == "formation"
     assert run.obstacles()[0].reference() is None
-    assert run.scenario["controller"] == "anfis"
+    assert run.scenario.controller == "anfis"
     with pytest.raises(KeyError, match="vehicles: "):
         run.vehicle("nobody")
 
@@ -384,8 +385,6 @@ def test_every_public_function_is_documented():
 
 @pytest.mark.parametrize("name", ["paper_scenario1", "paper_scenario2_static", "paper_scenario2_moving", "paper_disturbance"])
 def test_shipped_scenarios_as_stored_in_a_run_folder_are_understood(tmp_path, name):
-    import tomllib
-
     from quadcosim.results import figures
     from quadcosim.core.schema.scenario import dump_scenario, load_scenario
 
@@ -393,7 +392,7 @@ def test_shipped_scenarios_as_stored_in_a_run_folder_are_understood(tmp_path, na
     sc = load_scenario(root / f"{name}.toml")
     layout.write_scenario(tmp_path, dump_scenario(sc))
     data = load.read_scenario(tmp_path)
-    assert data == tomllib.loads(dump_scenario(sc))
+    assert data == sc  # the typed scenario, as flown
     roles = load.scenario_roles(data)
     assert [roles[v.name] for v in sc.team] == [v.role for v in sc.team]
     assert all(roles[o.name] == "obstacle" for o in sc.moving_obstacles)

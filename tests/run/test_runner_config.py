@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from quadcosim.gateway.config import config_from_mapping
+from quadcosim.gateway.config import dump_config, load_config
 from quadcosim.run.progress import ProgressBar
 from quadcosim.run.runner import gateway_configs, resolve_offset, traffic_port
 from quadcosim.core.schema.scenario import load_scenario
@@ -14,9 +14,13 @@ from quadcosim.core.schema.scenario import load_scenario
 
 @pytest.mark.parametrize("name", ["paper_scenario1", "paper_scenario2_static", "paper_scenario2_moving",
                                   "paper_disturbance", "takeoff"])  # fmt: skip
-def test_every_shipped_scenario_gives_valid_gateway_configs(name, scenarios_dir):
+def test_every_shipped_scenario_gives_valid_gateway_configs(name, scenarios_dir, tmp_path):
     sc = load_scenario(scenarios_dir / f"{name}.toml")
-    cfgs = [config_from_mapping(m) for m in gateway_configs(sc, 1000, processes=2)]
+    cfgs = gateway_configs(sc, 1000, processes=2)
+    for k, c in enumerate(cfgs):  # the gateway process reads what the runner writes, with the same model
+        path = tmp_path / f"gateway{k}.toml"
+        path.write_text(dump_config(c), encoding="utf-8")
+        assert load_config(path) == c
     vehicles = [v for c in cfgs for v in c.vehicles]
     assert [v.instance for v in vehicles] == list(range(len(sc.vehicles)))
     assert [v.sysid for v in vehicles] == [i + 1 for i in range(len(sc.vehicles))]
@@ -31,18 +35,18 @@ def test_every_shipped_scenario_gives_valid_gateway_configs(name, scenarios_dir)
 
 def test_start_states_and_disturbances_reach_the_gateway(scenarios_dir):
     sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
-    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    (cfg,) = gateway_configs(sc, 0)
     by_name = {v.name: v for v in cfg.vehicles}
     assert by_name["follower1"].initial.position == (7.0, 5.0, -10.0)
     # an obstacle starts hovering at its first waypoint at its altitude
     assert by_name["oncoming_uav"].initial.position == (160.0, 0.0, -10.0)
     sc = load_scenario(scenarios_dir / "paper_disturbance.toml")
-    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    (cfg,) = gateway_configs(sc, 0)
     ev = {v.name: v.disturbances for v in cfg.vehicles}
     assert [e.time for e in ev["follower2"]] == [39.0]
     assert ev["leader"][0].force == (2.0, 2.0, -2.0) and ev["leader"][0].duration == 0.2
     sc = load_scenario(scenarios_dir / "takeoff.toml")
-    (cfg,) = [config_from_mapping(m) for m in gateway_configs(sc, 0)]
+    (cfg,) = gateway_configs(sc, 0)
     assert all(v.initial.position[2] == 0.0 for v in cfg.vehicles)  # on the ground
 
 

@@ -18,11 +18,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import framing, messages
+from quadcosim.core.link.messages import decode_global_position_int, encode_global_position_int
 
 from quadcosim.core import ports
 from quadcosim.controller.autopilot.hil_client import HilClient, LinkClosed, controls_from_omega, state_from_payload, state_of_sample
-from quadcosim.controller.autopilot.traffic import TrafficReceiver, broadcast_stamp_ms, decode_global_position_int, encode_global_position_int
+from quadcosim.controller.autopilot.traffic import TrafficReceiver, broadcast_stamp_ms
 from quadcosim.controller.autopilot.fleet_link import FleetLink
 from quadcosim.controller.autopilot.cascades import build_cascade
 from quadcosim.controller.autopilot.run_config import load_run_config
@@ -34,10 +35,10 @@ from quadcosim.results.layout import CONTROL_COLUMNS
 HOME = Home()
 
 
-def _frames(enc: hil.Encoder, t_us: int, pos=(0.0, 0.0, -10.0), quat=(1.0, 0.0, 0.0, 0.0)) -> bytes:
-    sensor = hil.encode_hil_sensor_values(enc, t_us, [0.0, 0.0, -9.81] + [0.0] * 6 + [101325.0, 0.0, 498.0, 288.15],
-                                          hil.FIELDS_ALL)  # fmt: skip
-    state = hil.encode_hil_state_values(enc, t_us, quat, (0.0, 0.0, 0.0), pos, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), HOME)
+def _frames(enc: framing.Encoder, t_us: int, pos=(0.0, 0.0, -10.0), quat=(1.0, 0.0, 0.0, 0.0)) -> bytes:
+    sensor = messages.encode_hil_sensor_values(enc, t_us, [0.0, 0.0, -9.81] + [0.0] * 6 + [101325.0, 0.0, 498.0, 288.15],
+                                          messages.FIELDS_ALL)  # fmt: skip
+    state = messages.encode_hil_state_values(enc, t_us, quat, (0.0, 0.0, 0.0), pos, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), HOME)
     return sensor + state
 
 
@@ -50,15 +51,15 @@ class _Simulator:
         self.server.listen(1)
         self.port = self.server.getsockname()[1]
         self.conn: socket.socket | None = None
-        self.enc = hil.Encoder(1, hil.SIMULATOR_COMPONENT_ID)
-        self.parser = hil.FrameParser(accept_msgids=(hil.MSG_HIL_ACTUATOR_CONTROLS,))
+        self.enc = framing.Encoder(1, messages.SIMULATOR_COMPONENT_ID)
+        self.parser = framing.FrameParser(accept_msgids=(messages.MSG_HIL_ACTUATOR_CONTROLS,))
 
     def accept(self) -> None:
         self.conn, _ = self.server.accept()
         self.conn.settimeout(5.0)
 
-    def answers(self, n: int) -> list[hil.Frame]:
-        out: list[hil.Frame] = []
+    def answers(self, n: int) -> list[framing.Frame]:
+        out: list[framing.Frame] = []
         while len(out) < n:
             out += self.parser.feed(self.conn.recv(4096))
         return out
@@ -99,7 +100,7 @@ def test_answer_echoes_time_and_repeat_is_answered_again(sim):
     assert client.fresh and client.time_usec == 4000
     client.send_controls([0.5, 0.5, 0.5, 0.5], armed=True)
     first = sim.answers(1)[0]
-    msg = hil.decode_hil_actuator_controls(first.payload)
+    msg = messages.decode_hil_actuator_controls(first.payload)
     assert msg.time_usec == 4000 and msg.lockstep and msg.armed
     assert msg.controls[:4] == (0.5, 0.5, 0.5, 0.5)
     assert not client.fresh
@@ -135,7 +136,7 @@ def test_nan_controls_are_refused_and_clipped_controls_clamped(sim):
     sim.conn.sendall(_frames(sim.enc, 4000))
     _wait_fresh(client)
     client.send_controls([float("nan"), 1.5, -0.2, 0.3])
-    msg = hil.decode_hil_actuator_controls(sim.answers(1)[0].payload)
+    msg = messages.decode_hil_actuator_controls(sim.answers(1)[0].payload)
     assert msg.controls[:4] == pytest.approx((0.4, 1.0, 0.0, 0.3))
     assert client.counters["controls_refused"] == 1 and client.counters["controls_clipped"] == 2
     client.close()
@@ -180,11 +181,11 @@ def test_controls_from_omega_normalises_and_clips():
 def test_fast_state_decode_equals_the_codec(q, pos, vel):
     n = math.sqrt(sum(x * x for x in q))
     quat = [x / n for x in q]
-    enc = hil.Encoder(2, 200)
-    frame = hil.encode_hil_state_values(enc, 123456, quat, (0.1, -0.2, 0.3), pos, vel, (0.0, 0.0, -9.81), HOME)
-    payload = hil.FrameParser().feed(frame)[0].payload
+    enc = framing.Encoder(2, 200)
+    frame = messages.encode_hil_state_values(enc, 123456, quat, (0.1, -0.2, 0.3), pos, vel, (0.0, 0.0, -9.81), HOME)
+    payload = framing.FrameParser().feed(frame)[0].payload
     fast = state_from_payload(payload, HOME)
-    ref = state_of_sample(hil.decode_hil_state_quaternion(payload, HOME))
+    ref = state_of_sample(messages.decode_hil_state_quaternion(payload, HOME))
     assert fast.t == ref.t
     for name in ("position", "velocity", "euler", "rates"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name))
@@ -234,7 +235,7 @@ def test_hover_through_a_real_gateway_over_tcp(port_offset, tmp_path):
 
 
 def test_global_position_int_matches_pymavlink_byte_for_byte():
-    enc = hil.Encoder(4, 1)
+    enc = framing.Encoder(4, 1)
     pos, vel, yaw = (12.5, -3.25, -10.0), (1.0, -0.5, 0.02), math.radians(123.4)
     ours = encode_global_position_int(enc, 7_300_000, pos, vel, yaw, HOME)
     from quadcosim.core.geo import ned_to_geodetic
@@ -244,7 +245,7 @@ def test_global_position_int_matches_pymavlink_byte_for_byte():
     msg = mavlink.MAVLink_global_position_int_message(7300, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
                                                       10000, 100, -50, 2, 12340)  # fmt: skip
     assert ours == msg.pack(mav)
-    ms, p, v = decode_global_position_int(hil.FrameParser().feed(ours)[0].payload, HOME)
+    ms, p, v = decode_global_position_int(framing.FrameParser().feed(ours)[0].payload, HOME)
     assert ms == 7300
     assert p == pytest.approx(pos, abs=0.012) and v == pytest.approx(vel, abs=0.005)
 
@@ -266,7 +267,7 @@ def test_traffic_receiver_waits_for_the_report_of_the_time(port_offset, scenario
     port = 14560 + port_offset
     rx = TrafficReceiver(sc, port, port_offset, HOME)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    enc = {4: hil.Encoder(4, 1), 5: hil.Encoder(5, 1), 9: hil.Encoder(9, 1)}
+    enc = {4: framing.Encoder(4, 1), 5: framing.Encoder(5, 1), 9: framing.Encoder(9, 1)}
     try:
         for t_ms in (0, 100, 200):
             for sysid, x in ((4, 30.0), (5, 160.0)):
@@ -309,4 +310,4 @@ def test_run_config_errors_name_the_key(tmp_path):
     with pytest.raises(ValueError) as info:
         load_run_config(p)
     msg = str(info.value)
-    assert "port_offset: must be int" in msg and "speed_up: unknown key" in msg and "controller: 'pid'" in msg
+    assert "port_offset: must be an integer" in msg and "speed_up: unknown key" in msg and "controller: 'pid'" in msg

@@ -161,10 +161,10 @@ def test_points_become_valid_scenarios_with_their_start_states():
     assert first.path.start_time == first.duration == 2.0  # the leader holds: every slot is fixed
     assert first.formation.offsets[2] == (0.0, 3 * training.GRID_SPACING, 0.0)
     # the gateway starts the plant in that state
-    table = gateway_configs(first, 0)[0]["vehicle"][3]
-    assert table["initial"]["position"] == [-2.0, 3 * training.GRID_SPACING, -10.0]
-    assert table["initial"]["euler"] == [0.0, 0.0, 0.0]
-    assert gateway_configs(first, 0)[0]["vehicle"][0]["initial"]["rates"] == [0.0, 0.0, 0.5]
+    vehicles = gateway_configs(first, 0)[0].vehicles
+    assert vehicles[3].initial.position == (-2.0, 3 * training.GRID_SPACING, -10.0)
+    assert vehicles[3].initial.euler == (0.0, 0.0, 0.0)
+    assert vehicles[0].initial.rates == (0.0, 0.0, 0.5)
     leg = parse_scenario(runs[2].scenario)
     assert [t.role for t in leg.team] == ["leader", "follower"] and leg.path.waypoints == ((10.0, 0.0),)
     assert runs[2].vehicles == ((1, "p005", 5, 2.0), (2, "p005f1", 5, 2.0))

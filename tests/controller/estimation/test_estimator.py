@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from quadcosim.core.link import hil
+from quadcosim.core.link import framing, messages
 from quadcosim.controller.autopilot.hil_client import state_of_sample
 from quadcosim.controller.estimation.estimator import (
     DEFAULT_MAG_FIELD_NED,
@@ -33,22 +33,22 @@ GPS_EVERY = 25  # 10 Hz
 
 
 def quat(phi: float, theta: float, psi: float) -> tuple[float, ...]:
-    return tuple(hil.euler_to_quaternion(phi, theta, psi).tolist())
+    return tuple(messages.euler_to_quaternion(phi, theta, psi).tolist())
 
 
-def sensor(usec: int, q, a_ned=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), z: float = -5.0, fields=hil.FIELDS_ALL,
-           gyro_bias=(0.0, 0.0, 0.0), baro_bias_m: float = 0.0) -> hil.SensorSample:  # fmt: skip
+def sensor(usec: int, q, a_ned=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), z: float = -5.0, fields=messages.FIELDS_ALL,
+           gyro_bias=(0.0, 0.0, 0.0), baro_bias_m: float = 0.0) -> messages.SensorSample:  # fmt: skip
     """The readings of a vehicle at attitude q (body→NED), NED acceleration a_ned, body rates, height z."""
     accel = rotate_inverse(q, (a_ned[0], a_ned[1], a_ned[2] - G))
     mag = rotate_inverse(q, B)
     gyro = tuple(r + b for r, b in zip(rates, gyro_bias))
-    return hil.SensorSample(usec, np.array(accel), np.array(gyro), np.array(mag), 1e5, 0.0,
+    return messages.SensorSample(usec, np.array(accel), np.array(gyro), np.array(mag), 1e5, 0.0,
                             DEFAULT_HOME.alt - z + baro_bias_m, 288.0, fields)  # fmt: skip
 
 
-def gps(usec: int, pos, vel) -> hil.GpsSample:
+def gps(usec: int, pos, vel) -> messages.GpsSample:
     lat, lon, alt = ned_to_geodetic(*pos, DEFAULT_HOME)
-    return hil.GpsSample(usec, lat, lon, alt, np.array(vel, dtype=float))
+    return messages.GpsSample(usec, lat, lon, alt, np.array(vel, dtype=float))
 
 
 def wrap(a: float) -> float:
@@ -263,9 +263,9 @@ def test_barometer_offset_is_learnt_against_gps_altitude():
 
 def test_baro_is_fused_only_when_its_bits_say_it_is_new():
     est = started()
-    imu_only = hil.FIELDS_ACCEL | hil.FIELDS_GYRO
+    imu_only = messages.FIELDS_ACCEL | messages.FIELDS_GYRO
     for k in range(1, 101):
-        est.update_sensor(sensor(k * DT_US, quat(0, 0, 0), fields=imu_only | (hil.FIELDS_BARO if k % 5 == 0 else 0)))
+        est.update_sensor(sensor(k * DT_US, quat(0, 0, 0), fields=imu_only | (messages.FIELDS_BARO if k % 5 == 0 else 0)))
     assert est.counters["baro"] == 20 and est.counters["mag"] == 0 and est.counters["imu"] == 100
 
 
@@ -276,15 +276,15 @@ def test_non_finite_readings_are_skipped_and_counted():
     est = started()
     nan = float("nan")
     good = sensor(DT_US, quat(0, 0, 0))
-    bad_imu = hil.SensorSample(2 * DT_US, np.array([nan, 0, -G]), np.zeros(3), good.mag, 1e5, 0.0, 493.0, 288.0)
-    bad_mag = hil.SensorSample(2 * DT_US, good.accel, np.zeros(3), np.array([0.0, math.inf, 0.0]), 1e5, 0.0, 493.0, 288.0)
-    bad_baro = hil.SensorSample(3 * DT_US, good.accel, np.zeros(3), good.mag, 1e5, 0.0, nan, 288.0)
+    bad_imu = messages.SensorSample(2 * DT_US, np.array([nan, 0, -G]), np.zeros(3), good.mag, 1e5, 0.0, 493.0, 288.0)
+    bad_mag = messages.SensorSample(2 * DT_US, good.accel, np.zeros(3), np.array([0.0, math.inf, 0.0]), 1e5, 0.0, 493.0, 288.0)
+    bad_baro = messages.SensorSample(3 * DT_US, good.accel, np.zeros(3), good.mag, 1e5, 0.0, nan, 288.0)
     est.update_sensor(good)
     est.update_sensor(bad_imu)
     est.update_sensor(bad_mag)
     est.update_sensor(bad_baro)
-    est.update_gps(hil.GpsSample(4 * DT_US, nan, DEFAULT_HOME.lon, 493.0, np.zeros(3)))
-    est.update_gps(hil.GpsSample(5 * DT_US, DEFAULT_HOME.lat, DEFAULT_HOME.lon, 493.0, np.zeros(3), fix_type=1))
+    est.update_gps(messages.GpsSample(4 * DT_US, nan, DEFAULT_HOME.lon, 493.0, np.zeros(3)))
+    est.update_gps(messages.GpsSample(5 * DT_US, DEFAULT_HOME.lat, DEFAULT_HOME.lon, 493.0, np.zeros(3), fix_type=1))
     c = est.counters
     assert (c["nonfinite_imu"], c["nonfinite_mag"], c["nonfinite_baro"], c["nonfinite_gps"], c["no_fix"]) == (1, 1, 1, 1, 1)
     v = est.values()
@@ -303,11 +303,11 @@ def test_repeated_frames_are_not_fused_twice():
 def test_bad_fields_are_refused_naming_the_field():
     est = started()
     s = sensor(DT_US, quat(0, 0, 0))
-    bad = hil.SensorSample(s.time_usec, np.zeros(2), s.gyro, s.mag, 1e5, 0.0, 493.0, 288.0)
+    bad = messages.SensorSample(s.time_usec, np.zeros(2), s.gyro, s.mag, 1e5, 0.0, 493.0, 288.0)
     with pytest.raises(ValueError, match="accel"):
         est.update_sensor(bad)
     with pytest.raises(ValueError, match="velocity"):
-        est.update_gps(hil.GpsSample(0, DEFAULT_HOME.lat, DEFAULT_HOME.lon, 493.0, "fast"))
+        est.update_gps(messages.GpsSample(0, DEFAULT_HOME.lat, DEFAULT_HOME.lon, 493.0, "fast"))
     with pytest.raises(ValueError, match="kp_accel"):
         EstimatorConfig(kp_accel=-1.0)
     with pytest.raises(ValueError, match="gps_h_std"):
@@ -327,7 +327,7 @@ def test_start_waits_for_the_readings_it_averages():
     est = StateEstimator()  # start_samples = 25
     for k in range(0, 26):
         s = sensor(k * DT_US, q)
-        noisy = hil.SensorSample(s.time_usec, s.accel + rng.normal(0, 0.05, 3), s.gyro, s.mag + rng.normal(0, 5e-7, 3),
+        noisy = messages.SensorSample(s.time_usec, s.accel + rng.normal(0, 0.05, 3), s.gyro, s.mag + rng.normal(0, 5e-7, 3),
                                  s.abs_pressure, 0.0, s.pressure_alt, 288.0)  # fmt: skip
         est.update_sensor(noisy)
         if k % GPS_EVERY == 0:
@@ -370,10 +370,10 @@ def _fly_real_plant(seconds: float = 14.0):
     }
     config = config_from_mapping(raw)
     sim = VehicleSim(config.vehicles[0], config, ensure_fmu())
-    home = config.home
+    home = config.home.geo()  # the geodesy's Home of the config's [home]
     params = NominalParams()
-    encoder = hil.Encoder(1, hil.AUTOPILOT_COMPONENT_ID)
-    parser = hil.FrameParser(accept_sysid=1)
+    encoder = framing.Encoder(1, messages.AUTOPILOT_COMPONENT_ID)
+    parser = framing.FrameParser(accept_sysid=1)
     est = StateEstimator(home)
 
     def attitude_reference(t: float) -> tuple[float, float, float]:
@@ -388,13 +388,13 @@ def _fly_real_plant(seconds: float = 14.0):
         for _ in range(int(round(seconds / sim.dt))):
             truth = gps_fix = None
             for frame in parser.feed(sim.sensor_frames()):
-                if frame.msgid == hil.MSG_HIL_SENSOR:
-                    est.update_sensor(hil.decode_hil_sensor(frame.payload))
-                elif frame.msgid == hil.MSG_HIL_GPS:
-                    gps_fix = hil.decode_hil_gps(frame.payload)
+                if frame.msgid == messages.MSG_HIL_SENSOR:
+                    est.update_sensor(messages.decode_hil_sensor(frame.payload))
+                elif frame.msgid == messages.MSG_HIL_GPS:
+                    gps_fix = messages.decode_hil_gps(frame.payload)
                     est.update_gps(gps_fix)
-                elif frame.msgid == hil.MSG_HIL_STATE_QUATERNION:
-                    truth = hil.decode_hil_state_quaternion(frame.payload, home)
+                elif frame.msgid == messages.MSG_HIL_STATE_QUATERNION:
+                    truth = messages.decode_hil_state_quaternion(frame.payload, home)
             assert truth is not None
             s = state_of_sample(truth).values()
             if gps_fix is not None:
@@ -411,7 +411,7 @@ def _fly_real_plant(seconds: float = 14.0):
             u3 = params.Iyy * (36.0 * (theta_d - theta) - 12.0 * q) / params.l
             u4 = params.Izz * (9.0 * wrap(psi_d - psi) - 6.0 * r)
             omega = mix(u1, u2, u3, u4, params).omega
-            sim.receive(hil.encode_hil_actuator_controls(encoder, truth.time_usec, (omega / params.omega_max).tolist()))
+            sim.receive(messages.encode_hil_actuator_controls(encoder, truth.time_usec, (omega / params.omega_max).tolist()))
             sim.step()
     finally:
         sim.close()

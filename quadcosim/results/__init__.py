@@ -1,0 +1,1 @@
+"""A run's results folder: its layout and telemetry, metrics, figures and report."""
