@@ -71,6 +71,16 @@ def run_ports(n_vehicles: int, offset: int = 0) -> list[tuple[str, int]]:
     return ports
 
 
+def check_offset(n_vehicles: int, offset: int) -> None:
+    """Raise ValueError when a run of ``n_vehicles`` under port ``offset`` would need a port
+    above 65535 (the message gives the largest offset that fits)."""
+    top = max(p for _, p in run_ports(n_vehicles, offset))
+    if top > 65535:
+        fits = 65535 - max(p for _, p in run_ports(n_vehicles, 0))
+        raise ValueError(f"port offset {offset} puts the run's ports up to {top}, above 65535; "
+                         f"allowed: an offset of at most {fits} for {n_vehicles} vehicles")
+
+
 def _is_free(kind: str, port: int, host: str) -> bool:
     sock_type = socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM
     with socket.socket(socket.AF_INET, sock_type) as s:

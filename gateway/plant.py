@@ -26,10 +26,15 @@ Example
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import itertools
 import logging
 import math
+import os
 import shutil
+import tempfile
+import threading
+import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -119,13 +124,43 @@ class PlantState:
     owner: int
 
 
+#: Where FMU archives are extracted: one folder per archive content (SHA-256), shared by every
+#: instance and process and kept, so a process that is killed leaves nothing behind that the next
+#: run does not reuse (a folder per instance, removed at close, leaked one per killed vehicle).
+EXTRACT_ROOT = Path(tempfile.gettempdir()) / f"quadcosim-fmu-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
+_extract_lock = threading.Lock()
+
+
+def extracted(fmu_path: str | Path) -> Path:
+    """The extracted folder of the FMU archive ``fmu_path`` (extracted once per content, atomically)."""
+    fmu_path = Path(fmu_path)
+    target = EXTRACT_ROOT / hashlib.sha256(fmu_path.read_bytes()).hexdigest()[:20]
+    with _extract_lock:
+        if (target / "modelDescription.xml").is_file():
+            return target
+        EXTRACT_ROOT.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=target.name + ".", dir=EXTRACT_ROOT))
+        try:
+            with zipfile.ZipFile(fmu_path) as archive:
+                archive.extractall(tmp)
+            try:
+                os.rename(tmp, target)  # atomic: a process extracting the same archive at once wins or loses whole
+            except OSError:
+                shutil.rmtree(tmp, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return target
+
+
 class Plant:
     """One instance of ``Quadrotor.fmu``, stepped in co-simulation.
 
     Parameters
     ----------
     fmu_path : path-like
-        The ``Quadrotor.fmu`` archive (or an already extracted folder).
+        The ``Quadrotor.fmu`` archive (extracted once per content, see :func:`extracted`) or an
+        already extracted folder.
     parameters : mapping of str to float, optional
         FMU parameter values by DESIGN.md name (``m``, ``Ixx``, ``omega_max``, ``z0`` …), SI.
         Unknown names and non-finite values raise ValueError naming the parameter.
@@ -150,7 +185,6 @@ class Plant:
         self._id = next(_instance_ids)
         self._messages: list[str] = []
         self._fmu: fmi2.FMU2Slave | None = None
-        self._unzip_dir: str | None = None
         self._states: list[ctypes.c_void_p] = []
         self._failed = False
         fmu_path = Path(fmu_path)
@@ -166,11 +200,7 @@ class Plant:
         params = dict(parameters or {})
         self._check_parameters(params)
 
-        if fmu_path.is_dir():
-            unzip_dir = str(fmu_path)
-        else:
-            unzip_dir = fmpy.extract(str(fmu_path))
-            self._unzip_dir = unzip_dir
+        unzip_dir = str(fmu_path if fmu_path.is_dir() else extracted(fmu_path))
         fmu = fmi2.FMU2Slave(
             guid=md.guid,
             unzipDirectory=unzip_dir,
@@ -431,7 +461,7 @@ class Plant:
         self._refresh()
 
     def close(self) -> None:
-        """Terminate and free the instance and delete the extracted files (idempotent)."""
+        """Terminate and free the instance (idempotent); the extracted files stay for the next one."""
         fmu, self._fmu = self._fmu, None
         if fmu is not None:
             try:
@@ -452,9 +482,6 @@ class Plant:
             finally:
                 self._states.clear()
         _message_sinks.pop(self._id, None)
-        if self._unzip_dir is not None:
-            shutil.rmtree(self._unzip_dir, ignore_errors=True)
-            self._unzip_dir = None
 
     def __enter__(self) -> "Plant":
         return self

@@ -636,9 +636,17 @@ def load_scenario(path: str | Path) -> Scenario:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError([f"(file): cannot read {path}: {exc.strerror}; allowed: a readable TOML file"], str(path)) from exc
+    try:
+        # a byte-order mark (some Windows editors write one) is not part of the TOML text
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError([f"(file): {path} is not UTF-8 text (byte {exc.start}: {raw[exc.start:exc.start + 1]!r}); "
+                             "allowed: a TOML file in UTF-8"], str(path)) from None  # fmt: skip
+    if "\x00" in text:
+        raise ScenarioError([f"(file): {path} holds NUL bytes (a binary file?); allowed: a TOML file in UTF-8"], str(path))
     return loads_scenario(text, str(path))
 
 

@@ -46,8 +46,9 @@ def make_reports(runs: Sequence[Path], out: Path | None = None, labels: Sequence
         raise ValueError(f"--label given {len(labels)} time(s) for {len(runs)} run(s); give one per run or none")
     loaded = [load_run(r) for r in runs]
     if len(loaded) == 1:
-        metrics.write_metrics(loaded[0], out_dir=out)
-        return report.write_report(loaded[0], out)
+        status = metrics.read_status(runs[0])  # a partial run stays marked partial
+        metrics.write_metrics(loaded[0], out_dir=out, status=status)
+        return report.write_report(loaded[0], out, status=status)
     return report.write_comparison(loaded, out or default_comparison_dir(list(runs)), labels)
 
 

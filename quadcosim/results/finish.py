@@ -12,7 +12,7 @@ from quadcosim.results.telemetry import VehicleSource, merge_run
 log = logging.getLogger(__name__)
 
 
-def finish_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = None) -> Path:
+def finish_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = None, status: str = "done") -> Path:
     """Everything a run writes after the flight, except ``timing.json``: merged telemetry, units,
     ``metrics.json``, figures and ``report.md``. Returns the report's path.
 
@@ -24,5 +24,5 @@ def finish_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = No
     folder = Path(folder)
     merge_run(folder, vehicles)
     run = load_run(folder)
-    metrics.write_metrics(run)
-    return report.write_report(run)
+    metrics.write_metrics(run, status=status)
+    return report.write_report(run, status=status)

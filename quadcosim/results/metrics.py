@@ -665,13 +665,32 @@ def compute_metrics(run: Run, settings: MetricSettings | None = None) -> dict[st
     return round_floats(metrics)  # type: ignore[return-value]
 
 
-def write_metrics(run: Run, settings: MetricSettings | None = None, out_dir: str | Path | None = None) -> Path:
+#: the run's status in ``metrics.json``: ``done``, or a partial run's ``interrupted`` / ``failed``
+RUN_STATUSES = ("done", "interrupted", "failed")
+
+
+def write_metrics(run: Run, settings: MetricSettings | None = None, out_dir: str | Path | None = None,
+                  status: str = "done") -> Path:  # fmt: skip
     """Compute the metrics of ``run`` and write ``metrics.json`` (sorted keys) to ``out_dir``
-    (default the run folder)."""
+    (default the run folder), with the run's ``status`` (one of :data:`RUN_STATUSES`; anything but
+    ``done`` marks a partial run: the metrics cover what was flown)."""
+    if status not in RUN_STATUSES:
+        raise ValueError(f"status {status!r}: allowed: {', '.join(RUN_STATUSES)}")
     path = Path(out_dir or run.folder) / METRICS_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(compute_metrics(run, settings), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    data = compute_metrics(run, settings)
+    data["status"] = status
+    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return path
+
+
+def read_status(folder: str | Path) -> str:
+    """The status a run's ``metrics.json`` records (``done`` when it has none)."""
+    try:
+        status = json.loads((Path(folder) / METRICS_FILE).read_text(encoding="utf-8")).get("status", "done")
+    except (OSError, ValueError, AttributeError):
+        return "done"
+    return status if status in RUN_STATUSES else "done"
 
 
 __all__ = [
@@ -681,4 +700,5 @@ __all__ = [
     "pair_distance", "min_pair_distance", "separation_metrics", "rectangle_distance",
     "stationary_obstacles", "obstacle_metrics", "scenario_disturbances", "rejection_time",
     "disturbance_metrics", "mode_intervals", "round_floats", "compute_metrics", "write_metrics",
+    "RUN_STATUSES", "read_status",
 ]

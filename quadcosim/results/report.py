@@ -141,13 +141,20 @@ def _figure_lines(drawn: Sequence[F.FigureInfo], rel_dir: str) -> list[str]:
     return lines
 
 
-def write_report(run: Run, out_dir: str | Path | None = None, settings: M.MetricSettings | None = None) -> Path:
+def write_report(run: Run, out_dir: str | Path | None = None, settings: M.MetricSettings | None = None,
+                 status: str = "done") -> Path:  # fmt: skip
     """Draw the run's figures into ``<out_dir>/figures/`` and write ``<out_dir>/report.md``
-    (``out_dir`` defaults to the run folder). Returns the report's path."""
+    (``out_dir`` defaults to the run folder); a run whose ``status`` is not ``done`` is marked
+    partial at the top. Returns the report's path."""
     out_dir = Path(out_dir or run.folder)
     drawn = F.draw_run_figures(run, out_dir / FIGURES_DIR)
     m = M.compute_metrics(run, settings)
     lines = [f"# {run.name}", ""]
+    if status != "done":
+        planned = f" of {run.scenario.duration:g} s" if run.scenario is not None else ""
+        flown = max((float(v.t[-1]) for v in run.vehicles), default=0.0)
+        lines += [f"> **Partial run** (status `{status}`): the flight ended at t = {flown:.2f} s{planned}; "
+                  "the metrics and figures cover what was flown.", ""]
     desc = run.scenario.description if run.scenario is not None else ""
     if desc:
         lines += [desc.strip(), ""]

@@ -335,6 +335,10 @@ def merge_run(folder: str | Path, vehicles: Sequence[VehicleSource] | None = Non
     for left in sorted((folder / RAW_DIR).glob("*.csv" + spool.SUFFIX)):
         spool.recover(left.with_name(left.name[: -len(spool.SUFFIX)]))
         log.info("%s: written from the spool its writer left", left.name[: -len(spool.SUFFIX)])
+    # half-written CSVs of a writer killed while it turned its spool into text (the spool was
+    # kept until the CSV was complete, and has just been recovered above)
+    for stale in sorted((folder / RAW_DIR).glob("*.csv.tmp*")):
+        stale.unlink()
     sources: list[tuple[int, str, Path, Path | None]] = []
     if vehicles is None:
         for p in sorted((folder / RAW_DIR).glob("*.plant.csv")):

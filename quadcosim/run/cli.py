@@ -1,8 +1,9 @@
 """``quadcosim run SCENARIO``: fly a scenario end to end and write its results folder.
 
 A thin shell over :func:`quadcosim.run.runner.run_scenario` (and :func:`~quadcosim.run.runner.run_compare`
-for ``--compare``). Exit status: 0 done, 2 malformed scenario or option (nothing started),
-3 the run failed (the folder holds what was flown), 130 interrupted (the folder holds what was
+for ``--compare``). Exit status: 0 done, 2 malformed scenario or option, or a results folder that
+cannot be made or written (nothing started; one line names the path and the fix), 3 the run
+failed (the folder holds what was flown), 130 interrupted (the folder holds what was
 flown).
 
 In real-time mode, on a terminal: space pauses and resumes, ``+`` doubles the speed, ``-``
@@ -116,8 +117,14 @@ def main(args: argparse.Namespace) -> int:
     except RunError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
+    except OSError as exc:  # the results folder cannot be made or written (read-only, full, a file …)
+        where = exc.filename or args.out
+        print(f"error: cannot write {where}: {exc.strerror or exc}; choose another --out (a writable folder "
+              "with free space)", file=sys.stderr)
+        return 2
     rtf = result.timing.get("real_time_factor") or 0.0
-    print(f"{result.folder}  ({result.status}, x{rtf:.1f} real time)")
+    partial = "" if result.status == "done" else f", partial: t = {result.timing.get('sim_time_s', 0.0):.2f} s flown"
+    print(f"{result.folder}  ({result.status}{partial}, x{rtf:.1f} real time)")
     if result.report is not None:
         print(result.report)
     return 130 if result.status == "interrupted" else 0

@@ -160,6 +160,7 @@ def resolve_offset(port_offset: int | str | None, scenario: Scenario) -> int:
     if isinstance(port_offset, int) and not isinstance(port_offset, bool):
         if port_offset < 0:
             raise ValueError(f"--port-offset must be >= 0 or 'auto', got {port_offset}")
+        ports.check_offset(len(scenario.vehicles), port_offset)
         return port_offset
     if port_offset in (None, "auto"):
         return ports.free_offset(len(scenario.vehicles))  # the traffic port included
@@ -386,7 +387,8 @@ def _finish(flight: _Flight, status: str, error: str | None, write_results: bool
     report = None
     try:
         if write_results:
-            report = finish.finish_run(folder, [(i + 1, v.name) for i, v in enumerate(sc.vehicles)])
+            report = finish.finish_run(folder, [(i + 1, v.name) for i, v in enumerate(sc.vehicles)],
+                                       status="failed" if error is not None else status)
     except Exception as exc:  # noqa: BLE001 - partial data must not hide the run's own error
         log.error("writing the results of %s failed: %s", folder, exc)
         if error is None and status == "done":
@@ -403,7 +405,7 @@ def _finish(flight: _Flight, status: str, error: str | None, write_results: bool
     if status == "done":
         shutil.rmtree(flight.work, ignore_errors=True)
     if error is not None:
-        raise RunError(f"{error}\nresults so far (t = {sim_t:.2f} s of {sc.duration:g} s) are in {folder}", folder)
+        raise RunError(f"{error}\npartial results (t = {sim_t:.2f} s of {sc.duration:g} s flown) are in {folder}", folder)
     return RunResult(folder, read_json(folder / layout.TIMING_FILE), status, report)
 
 

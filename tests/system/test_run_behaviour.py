@@ -102,6 +102,10 @@ def test_killed_gateway_ends_the_run_with_partial_results(tmp_path, port_offset,
         assert 1.0 < v.t[-1] < 60.0
     assert (folder / "metrics.json").exists() and (folder / "report.md").exists()
     assert (folder / ".run" / "gateway0.log").exists()  # kept for diagnosis
+    # the run says it is partial wherever its results are read
+    assert json.loads((folder / "metrics.json").read_text(encoding="utf-8"))["status"] == "failed"
+    assert "**Partial run** (status `failed`)" in (folder / "report.md").read_text(encoding="utf-8")
+    assert "partial results" in stderr
 
 
 def test_interrupt_stops_every_process_and_keeps_the_flight(tmp_path, port_offset, flight, scenarios_dir):
@@ -111,11 +115,13 @@ def test_interrupt_stops_every_process_and_keeps_the_flight(tmp_path, port_offse
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    assert "interrupted" in stdout
+    assert "interrupted, partial: t = " in stdout.strip().splitlines()[-2 if "report.md" in stdout else -1]
     run = load_run(folder)
     t_end = [v.t[-1] for v in run.vehicles]
     assert all(2.0 <= t < 60.0 for t in t_end)
-    assert (folder / "timing.json").exists() and (folder / "metrics.json").exists()
+    assert (folder / "timing.json").exists()
+    assert json.loads((folder / "metrics.json").read_text(encoding="utf-8"))["status"] == "interrupted"
+    assert "**Partial run** (status `interrupted`)" in (folder / "report.md").read_text(encoding="utf-8")
 
 
 def test_ground_stations_see_every_team_vehicle(tmp_path, port_offset, flight):
