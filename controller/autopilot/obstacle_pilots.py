@@ -10,15 +10,10 @@ gateway, system id after the team's). This module is
 - **its broadcast**: ``GLOBAL_POSITION_INT`` at ``broadcast_rate`` (≥ 10 Hz of simulation
   time), over UDP from local port ``18570 + i + offset`` (its ground-station port, vehicle
   index ``i``) to the team's traffic port (``14560 + offset``), system id ``i + 1``;
-- **the team's receiver** (:class:`TrafficReceiver`): the team's planner learns of obstacles
-  only from these decoded broadcasts.
+- **the team's receiver** (:class:`~quadcosim.controller.autopilot.traffic.TrafficReceiver`):
+  the team's planner learns of obstacles only from these decoded broadcasts.
 
-Determinism: an obstacle broadcasts at the first of its control steps at or after each
-multiple of the broadcast period ``P``, stamping ``time_boot_ms`` with its simulation time.
-At team time ``t`` the receiver uses, for every obstacle, the latest broadcast stamped at or
-before ``t`` — which it can compute from ``P`` and ``dt`` — and waits for exactly that one
-(bounded by ``broadcast_wait`` wall seconds, after which it goes on with the latest it has and
-warns). So the team sees the same reports on every run, however the processes are scheduled.
+How the broadcasts stay deterministic, reliable and authentic: :mod:`.traffic`.
 """
 
 
@@ -34,7 +29,7 @@ from quadcosim.controller.autopilot.cascades import build_cascade
 from quadcosim.controller.autopilot.fleet_link import FleetLink, RunEnded
 from quadcosim.controller.autopilot.hil_client import HilClient, controls_from_omega
 from quadcosim.controller.autopilot.process import process_main
-from quadcosim.controller.autopilot.traffic import broadcast_period_usec
+from quadcosim.controller.autopilot.traffic import TrafficBroadcaster, broadcast_period_usec
 from quadcosim.core import ports
 from quadcosim.core.geo import Home
 from quadcosim.core.link.framing import Encoder
@@ -66,6 +61,7 @@ def fly_obstacles(scenario, cfg) -> int:
     last_k = [-1] * len(obs)
     clients = []
     socks = []
+    broadcasters = []
     encoders = []
     steps = 0
     fleet = None
@@ -74,8 +70,10 @@ def fly_obstacles(scenario, cfg) -> int:
             i = n_team + k
             clients.append(HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"obstacle {i} ({ob.name})"))
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", ports.gcs_local_port(i, cfg.port_offset)))
             socks.append(s)
+            # its own port: the team takes its reports only from there (see traffic.TrafficReceiver)
+            s.bind(("127.0.0.1", ports.gcs_local_port(i, cfg.port_offset)))
+            broadcasters.append(TrafficBroadcaster(s, ("127.0.0.1", cfg.traffic_port), i + 1))
             encoders.append(Encoder(i + 1, AUTOPILOT_COMPONENT_ID))
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
@@ -88,6 +86,8 @@ def fly_obstacles(scenario, cfg) -> int:
                 fresh = fleet.gather(need_all=lockstep)
             except RunEnded:
                 break
+            for b in broadcasters:
+                b.serve_requests()  # broadcasts the team missed
             for k in fresh:
                 c = clients[k]
                 st = c.state
@@ -106,7 +106,7 @@ def fly_obstacles(scenario, cfg) -> int:
                 if kb > last_k[k]:
                     last_k[k] = kb
                     frame = encode_global_position_int(encoders[k], t_us, st.position, st.velocity, float(st.euler[2]), home)
-                    socks[k].sendto(frame, ("127.0.0.1", cfg.traffic_port))
+                    broadcasters[k].broadcast(t_us // 1000, frame)
             steps += 1
             if all(c.time_usec >= end_usec for c in clients):
                 break

@@ -336,8 +336,12 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         _close_all(logs, fleet, clients, traffic, links)
         for ev in planner.events:
             log.info("planner t = %.2f s: %s: %s", ev.t, ev.kind, ev.detail)
+    traffic_counts = traffic.counters() if traffic is not None else {}
+    if traffic_counts.get("forged"):
+        log.warning("%d forged obstacle report(s) dropped (not from an obstacle's own socket)", traffic_counts["forged"])
     status.write(force=True, phase="done", t=scenario.duration, steps=timing.steps, duration=scenario.duration,
-                 timing=timing.as_dict(), events=[[e.t, e.kind, e.detail] for e in planner.events])  # fmt: skip
+                 timing=timing.as_dict(), events=[[e.t, e.kind, e.detail] for e in planner.events],
+                 traffic=traffic_counts)  # fmt: skip
     return timing
 
 

@@ -3,9 +3,20 @@
 Determinism: an obstacle broadcasts at the first of its control steps at or after each
 multiple of the broadcast period ``P``, stamping ``time_boot_ms`` with its simulation time.
 At team time ``t`` the receiver uses, for every obstacle, the latest broadcast stamped at or
-before ``t`` — which it can compute from ``P`` and ``dt`` — and waits for exactly that one
-(bounded by ``broadcast_wait`` wall seconds, after which it goes on with the latest it has and
-warns). So the team sees the same reports on every run, however the processes are scheduled.
+before ``t`` — which it can compute from ``P`` and ``dt`` — and waits for exactly that one. So
+the team sees the same reports on every run, however the processes are scheduled.
+
+Reliability: UDP may drop a broadcast. While the team waits for one it asks the obstacle for it
+again every :data:`REQUEST_EVERY` wall seconds (``COMMAND_LONG`` ``MAV_CMD_REQUEST_MESSAGE``,
+param1 = 33, param2 = its ``time_boot_ms``), and the obstacle's :class:`TrafficBroadcaster`
+sends it again from the broadcasts it keeps. In lockstep a broadcast still missing after
+``broadcast_wait`` is an error that names the obstacle pilot (the gateways' give-up time is
+longer, so the blame is right).
+
+Authentication: each obstacle broadcasts from its own socket, bound to its ground-station port
+(``18570 + i + offset``), which no other process on the host can bind while it flies. The
+receiver takes a report only from that address and with that obstacle's system id; anything
+else is counted (``forged``) and dropped, and the count is reported at the end of the flight.
 """
 
 from __future__ import annotations
@@ -17,11 +28,89 @@ import socket
 import time
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from quadcosim.core import ports
 from quadcosim.core.geo import Home
 from quadcosim.core.link.framing import FrameParser
 from quadcosim.core.link.messages import MSG_GLOBAL_POSITION_INT, decode_global_position_int
 
 log = logging.getLogger(__name__)
+
+#: while the team waits for a broadcast it asks for it again this often [s wall]
+REQUEST_EVERY = 0.2
+#: broadcasts an obstacle keeps to answer such requests (at 10 Hz: the last 25 s)
+HISTORY = 256
+
+
+def _request_frame(mav: mavlink.MAVLink, sysid: int, stamp_ms: int) -> bytes:
+    """``MAV_CMD_REQUEST_MESSAGE`` of obstacle ``sysid``'s ``GLOBAL_POSITION_INT`` stamped ``stamp_ms``."""
+    msg = mavlink.MAVLink_command_long_message(sysid, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                               float(MSG_GLOBAL_POSITION_INT), float(stamp_ms), 0, 0, 0, 0, 0)  # fmt: skip
+    return bytes(msg.pack(mav))
+
+
+class TrafficBroadcaster:
+    """One obstacle's broadcasts, sent from its own socket to the team's traffic port and sent
+    again when the team asks for one it has not received.
+
+    Parameters
+    ----------
+    sock : socket.socket
+        UDP, bound to the obstacle's ground-station port (which identifies it to the team).
+    traffic_addr : (host, port)
+        The team's traffic port; requests are taken only from there.
+    sysid : int
+        The obstacle's system id.
+    """
+
+    def __init__(self, sock: socket.socket, traffic_addr: tuple[str, int], sysid: int) -> None:
+        self.sock = sock
+        self.sock.setblocking(False)
+        self.traffic_addr = traffic_addr
+        self.sysid = sysid
+        self.history: dict[int, bytes] = {}
+        self._mav = mavlink.MAVLink(None)
+        self._mav.robust_parsing = True
+        self.resent = 0
+
+    def remember(self, stamp_ms: int, frame: bytes) -> None:
+        """Keep a broadcast (the last :data:`HISTORY`) to send again on request."""
+        self.history[stamp_ms] = frame
+        if len(self.history) > HISTORY:
+            del self.history[next(iter(self.history))]
+
+    def broadcast(self, stamp_ms: int, frame: bytes) -> None:
+        """Send the ``GLOBAL_POSITION_INT`` frame stamped ``stamp_ms`` and keep it."""
+        self.remember(stamp_ms, frame)
+        try:
+            self.sock.sendto(frame, self.traffic_addr)
+        except OSError as exc:  # e.g. the team's port not listening yet (an ICMP error of a send before)
+            log.debug("obstacle %d: broadcast %d ms not sent: %s", self.sysid, stamp_ms, exc)
+
+    def serve_requests(self) -> None:
+        """Answer the team's requests for broadcasts it missed; never blocks."""
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(2048)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue  # an ICMP error of an earlier send
+            if addr != self.traffic_addr:
+                continue
+            try:
+                msgs = self._mav.parse_buffer(data) or []
+            except mavlink.MAVError:
+                msgs = []
+            self._mav.buf, self._mav.buf_index = bytearray(), 0
+            for msg in msgs:
+                if (msg.get_type() == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+                        and msg.target_system == self.sysid and int(msg.param1) == MSG_GLOBAL_POSITION_INT):
+                    frame = self.history.get(int(msg.param2))
+                    if frame is not None:
+                        self.sock.sendto(frame, self.traffic_addr)
+                        self.resent += 1
 
 
 def broadcast_period_usec(rate: float) -> int:
@@ -64,6 +153,11 @@ class TrafficReceiver:
         self.dt_usec = int(round(scenario.dt * 1e6))
         n_team = len(scenario.team)
         self.names = {n_team + k + 1: ob.name for k, ob in enumerate(scenario.moving_obstacles)}
+        #: the only address each obstacle's reports are taken from: its own bound socket
+        self.sources = {("127.0.0.1", ports.gcs_local_port(n_team + k, offset)): n_team + k + 1
+                        for k in range(len(scenario.moving_obstacles))}  # fmt: skip
+        self.address = {sysid: addr for addr, sysid in self.sources.items()}
+        self.sysids = {name: sysid for sysid, name in self.names.items()}
         self.period = {ob.name: broadcast_period_usec(ob.broadcast_rate) for ob in scenario.moving_obstacles}
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -80,6 +174,14 @@ class TrafficReceiver:
         self.reports: dict[str, dict[int, np.ndarray]] = {n: {} for n in self.period}
         self.late = 0
         self.datagrams = 0
+        #: datagrams from another address, or reports with another system id than their socket's
+        self.forged = 0
+        self.requests = 0
+        self._mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def counters(self) -> dict[str, int]:
+        """What the receiver saw: datagrams, forged ones dropped, re-requests sent, late reports."""
+        return {"datagrams": self.datagrams, "forged": self.forged, "requests": self.requests, "late": self.late}
 
     def close(self) -> None:
         self.sock.close()
@@ -88,23 +190,44 @@ class TrafficReceiver:
         """Read every datagram waiting (garbage is counted by the parser and dropped)."""
         while True:
             try:
-                data = self.sock.recv(65535)
+                data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
+            except OSError:
+                continue  # an ICMP error of an earlier request
             self.datagrams += 1
+            sysid = self.sources.get(addr)
+            if sysid is None:
+                self.forged += 1
+                continue
             for frame in self.parser.feed(data):
-                name = self.names.get(frame.sysid)
-                if name is None:
+                if frame.sysid != sysid:
+                    self.forged += 1
                     continue
                 ms, pos, _vel = decode_global_position_int(frame.payload, self.home)
-                self.reports[name][ms] = pos
+                self.reports[self.names[sysid]][ms] = pos
             self.parser.reset()  # a datagram is whole; nothing carries over
 
-    def tracks_at(self, t_usec: int, wait: float = 30.0) -> dict[str, tuple[float, np.ndarray]]:
+    def request(self, name: str, stamp_ms: int) -> None:
+        """Ask obstacle ``name`` to send its broadcast stamped ``stamp_ms`` again."""
+        sysid = self.sysids[name]
+        try:
+            self.sock.sendto(_request_frame(self._mav, sysid, stamp_ms), self.address[sysid])
+            self.requests += 1
+        except OSError as exc:
+            log.debug("request of %s's broadcast %d ms not sent: %s", name, stamp_ms, exc)
+
+    def tracks_at(self, t_usec: int, wait: float = 20.0) -> dict[str, tuple[float, np.ndarray]]:
         """The report of every obstacle valid at team time ``t_usec``: name -> (t_report [s], NED [m]).
 
-        Waits (up to ``wait`` wall seconds in all) for reports not yet received; with
-        ``wait = 0`` (real time) it takes the latest report stamped at or before ``t_usec``.
+        Waits (up to ``wait`` wall seconds in all) for reports not yet received, asking for each
+        again every :data:`REQUEST_EVERY`; with ``wait = 0`` (real time) it takes the latest
+        report stamped at or before ``t_usec``.
+
+        Raises
+        ------
+        TimeoutError
+            A report is still missing after ``wait`` (lockstep): its obstacle pilot is not flying.
         """
         out: dict[str, tuple[float, np.ndarray]] = {}
         deadline = None
@@ -112,20 +235,24 @@ class TrafficReceiver:
         for name, period in self.period.items():
             want = broadcast_stamp_ms(t_usec, period, self.dt_usec)
             got = self.reports[name]
+            next_request = time.monotonic() + REQUEST_EVERY
             while want not in got and wait > 0:
                 self.drain()
                 if want in got:
                     break
+                now = time.monotonic()
                 if deadline is None:
-                    deadline = time.monotonic() + wait
-                left = deadline - time.monotonic()
+                    deadline = now + wait
+                left = deadline - now
                 if left <= 0:
                     self.late += 1
-                    if self.late == 1 or self.late % 100 == 0:
-                        log.warning("no broadcast of %s stamped %d ms after %.1f s; using the latest received (run no longer deterministic)",
-                                    name, want, wait)  # fmt: skip
-                    break
-                select.select([self.sock], [], [], min(left, 0.1))
+                    raise TimeoutError(f"no broadcast of moving obstacle {name} stamped {want} ms within {wait:g} s, "
+                                       f"asked for {self.requests} time(s): is the obstacle pilot flying? "
+                                       "(its log: .run/obstacle_pilot.log)")  # fmt: skip
+                if now >= next_request:
+                    self.request(name, want)  # lost, or the obstacle is behind: ask again
+                    next_request = now + REQUEST_EVERY
+                select.select([self.sock], [], [], min(left, next_request - now, 0.1))
             if want in got:
                 out[name] = (want / 1000.0, got[want])
                 for ms in [m for m in got if m < want]:

@@ -36,7 +36,9 @@ class RunConfig(SchemaModel):
     status_file: Text = key(".run/status.json", "Progress/status file the runner reads")
     connect_timeout: Number = number(60.0, "Waiting for a gateway to listen (wall clock)", "s", gt=0.0)
     frame_timeout: Number = number(30.0, "Waiting for a frame set before giving up (wall clock)", "s", gt=0.0)
-    broadcast_wait: Number = number(30.0, "Waiting for an obstacle broadcast before going on (wall clock)", "s", ge=0.0)
+    broadcast_wait: Number = number(20.0, "Waiting for an obstacle broadcast, asking for it again meanwhile, before the "
+                                          "run fails naming the obstacle pilot (wall clock; below the gateways' give-up "
+                                          "time, so the blame is right)", "s", ge=0.0)
     ground_links: Bool = key(False, "One PX4-style ground-station link per team vehicle (UDP to ground stations)")
     spin_wait: Number = number(waiting.DEFAULT_SPIN, "Non-blocking polls before a lockstep wait blocks "
                                                      "(quadcosim.core.waiting; wall clock)", "s", ge=0.0, le=0.01)

@@ -487,6 +487,8 @@ def _timing(sc: Scenario, st: dict, wall: float, sim_t: float, procs: Sequence[P
         "peak_rss_mb": rss,
         "rss_mb_per_vehicle": round(sum(rss.values()) / n, 1) if n else None,
         "total_wall_time_s": total,
+        # the obstacles' traffic as the team received it (forged reports dropped, re-requests)
+        "traffic": st.get("traffic", {}),
     }
 
 

@@ -260,36 +260,111 @@ def test_broadcast_stamp_is_the_latest_sent_at_or_before_t():
     assert broadcast_stamp_ms(102_000, 100_000, 3000) == 102
 
 
+def _obstacle_sockets(port_offset: int) -> dict[int, socket.socket]:
+    """The two moving obstacles' broadcast sockets (sysid 4 and 5), bound where their pilot binds them."""
+    socks = {}
+    for sysid in (4, 5):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", ports.gcs_local_port(sysid - 1, port_offset)))
+        socks[sysid] = s
+    return socks
+
+
 def test_traffic_receiver_waits_for_the_report_of_the_time(port_offset, scenarios_dir):
     from quadcosim.core.schema.scenario import load_scenario
 
     sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
-    port = 14560 + port_offset
+    port = ports.traffic_port(port_offset)
     rx = TrafficReceiver(sc, port, port_offset, HOME)
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = _obstacle_sockets(port_offset)
     enc = {4: framing.Encoder(4, 1), 5: framing.Encoder(5, 1), 9: framing.Encoder(9, 1)}
     try:
         for t_ms in (0, 100, 200):
             for sysid, x in ((4, 30.0), (5, 160.0)):
-                tx.sendto(encode_global_position_int(enc[sysid], t_ms * 1000, (x + t_ms / 1000, 0.0, -10.0), (0, 0, 0), 0.0, HOME),
-                          ("127.0.0.1", port))  # fmt: skip
-        tx.sendto(b"\xfd garbage", ("127.0.0.1", port))
-        tx.sendto(encode_global_position_int(enc[9], 100_000, (0.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME), ("127.0.0.1", port))
+                tx[sysid].sendto(encode_global_position_int(enc[sysid], t_ms * 1000, (x + t_ms / 1000, 0.0, -10.0), (0, 0, 0),
+                                                            0.0, HOME), ("127.0.0.1", port))  # fmt: skip
+        tx[4].sendto(b"\xfd garbage", ("127.0.0.1", port))
+        # a report with another system id than its socket's is forged
+        tx[4].sendto(encode_global_position_int(enc[9], 100_000, (0.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME), ("127.0.0.1", port))
         tracks = rx.tracks_at(196_000, wait=5.0)
         assert set(tracks) == {"slow_uav", "oncoming_uav"}
         assert tracks["slow_uav"][0] == pytest.approx(0.1)
         assert tracks["slow_uav"][1][0] == pytest.approx(30.1, abs=0.012)
         assert tracks["oncoming_uav"][1][0] == pytest.approx(160.1, abs=0.012)
-        # a report not yet sent is waited for (here: in vain, then the latest is used)
-        tracks = rx.tracks_at(300_000, wait=0.3)
-        assert tracks["slow_uav"][0] == pytest.approx(0.2)
-        assert rx.late == 2  # one per obstacle
+        assert rx.forged == 1
+        # a report never sent is asked for, then the run fails naming the obstacle pilot
+        with pytest.raises(TimeoutError, match="is the obstacle pilot flying"):
+            rx.tracks_at(300_000, wait=0.5)
+        assert rx.requests >= 1
+        # real time takes the latest report it has
+        assert rx.tracks_at(300_000, wait=0.0)["slow_uav"][0] == pytest.approx(0.2)
     finally:
-        tx.close()
+        for s in tx.values():
+            s.close()
         rx.close()
 
 
-# -- the controller's CSV and config -----------------------------------------------------------------
+def test_forged_reports_from_another_socket_are_dropped(port_offset, scenarios_dir):
+    from quadcosim.core.schema.scenario import load_scenario
+
+    sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
+    port = ports.traffic_port(port_offset)
+    rx = TrafficReceiver(sc, port, port_offset, HOME)
+    tx = _obstacle_sockets(port_offset)
+    spoofer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # any other local process
+    enc = {4: framing.Encoder(4, 1), 5: framing.Encoder(5, 1)}
+    far = framing.Encoder(4, 1)
+    try:
+        for _ in range(200):  # a flood of forged reports placing the UAV 10 km away, for the very stamp
+            spoofer.sendto(encode_global_position_int(far, 100_000, (10_000.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME),
+                           ("127.0.0.1", port))  # fmt: skip
+        for sysid, x in ((4, 30.0), (5, 160.0)):
+            tx[sysid].sendto(encode_global_position_int(enc[sysid], 100_000, (x, 0.0, -10.0), (0, 0, 0), 0.0, HOME),
+                             ("127.0.0.1", port))  # fmt: skip
+        tracks = rx.tracks_at(100_000, wait=5.0)
+        assert tracks["slow_uav"][1][0] == pytest.approx(30.0, abs=0.012)
+        assert rx.forged == 200 and rx.counters()["forged"] == 200
+    finally:
+        spoofer.close()
+        for s in tx.values():
+            s.close()
+        rx.close()
+
+
+def test_a_lost_broadcast_is_asked_for_and_sent_again(port_offset, scenarios_dir):
+    from quadcosim.controller.autopilot.traffic import TrafficBroadcaster
+    from quadcosim.core.schema.scenario import load_scenario
+
+    sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
+    port = ports.traffic_port(port_offset)
+    rx = TrafficReceiver(sc, port, port_offset, HOME)
+    tx = _obstacle_sockets(port_offset)
+    pilots = {sysid: TrafficBroadcaster(s, ("127.0.0.1", port), sysid) for sysid, s in tx.items()}
+    enc = {4: framing.Encoder(4, 1), 5: framing.Encoder(5, 1)}
+    stop = threading.Event()
+
+    def serve() -> None:  # the pilots' loop: answer the team's requests
+        while not stop.is_set():
+            for p in pilots.values():
+                p.serve_requests()
+            time.sleep(0.005)
+
+    server = threading.Thread(target=serve, daemon=True)
+    try:
+        pilots[5].broadcast(100, encode_global_position_int(enc[5], 100_000, (160.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME))
+        # obstacle 4's broadcast of 100 ms is lost on the way: kept by its pilot, never received
+        pilots[4].remember(100, encode_global_position_int(enc[4], 100_000, (30.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME))
+        server.start()
+        tracks = rx.tracks_at(100_000, wait=10.0)
+        assert tracks["slow_uav"][1][0] == pytest.approx(30.0, abs=0.012)
+        assert rx.requests >= 1 and pilots[4].resent >= 1 and rx.forged == 0
+    finally:
+        stop.set()
+        if server.is_alive():
+            server.join(2.0)
+        for s in tx.values():
+            s.close()
+        rx.close()
 
 
 def test_control_log_columns_and_decimation(tmp_path):
