@@ -141,6 +141,20 @@ def gateway_configs(scenario: Scenario, offset: int, processes: int = 1, realtim
     return out
 
 
+#: the processes' stop grace: a base, plus the time to turn each telemetry row they hold into CSV
+#: text at the end (about 13 µs per row measured; 40 µs allowed for a loaded machine)
+STOP_GRACE = 10.0
+_GRACE_PER_ROW = 40e-6
+
+
+def stop_grace(scenario: Scenario, flown: float) -> float:
+    """Wall seconds the processes get to write their files and exit once asked to stop, for a
+    flight of ``flown`` simulated seconds: a long flight's gateway must not be killed while it
+    still writes its telemetry."""
+    rows = max(0.0, flown) / scenario.dt / scenario.results.decimation * len(scenario.vehicles)
+    return STOP_GRACE + _GRACE_PER_ROW * rows
+
+
 def lockstep_spin(processes: int) -> float:
     """Spin before a lockstep wait blocks [s] (:mod:`quadcosim.core.waiting`) for a run of ``processes``.
 
@@ -273,7 +287,7 @@ def run_scenario(
         wall = time.monotonic() - t_fly
         # a second Ctrl-C or a SIGTERM must not leave processes behind or the folder half written
         _ignore_signals()
-        stop_all(flight.procs)
+        stop_all(flight.procs, stop_grace(flight.scenario, float(flight.last.get("t", flight.scenario.duration))))
         if unexpected:
             _restore_signals(previous)
         if flight.bar is not None:

@@ -80,3 +80,14 @@ def test_progress_speed_is_the_flights_not_the_start_ups():
     speed = float(out.getvalue().splitlines()[-1].split(" x")[1].split()[0])
     # 5 s simulated in about 0.2 s: ~x25; counting the start-up would give 10 / 10.2 ~ x1
     assert speed > 5.0
+
+
+def test_the_stop_grace_grows_with_what_the_processes_have_to_write(scenarios_dir):
+    from quadcosim.core.schema.scenario import load_scenario, replace_in
+    from quadcosim.run.runner import STOP_GRACE, stop_grace
+
+    sc = load_scenario(scenarios_dir / "paper_scenario1.toml")
+    assert stop_grace(sc, 0.0) == STOP_GRACE
+    long = replace_in(sc, duration=1500.0)
+    # 1500 s at 250 Hz for 3 vehicles: 1.1 million rows to format at the end
+    assert stop_grace(long, 1500.0) > 4 * stop_grace(sc, 60.0) > STOP_GRACE
