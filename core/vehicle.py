@@ -3,8 +3,12 @@
 A vehicle file (TOML) has tables of parameters; every entry is ``name = { value = <number>,
 unit = "<SI unit>", source = "<citation>" }`` (or a bare number). The table names
 (``parameters``, ``initial``, ``numerics``) only group entries; ``vehicle`` holds metadata.
-Names and units are checked against the FMU's declared parameters (the declaration from which
-``modelDescription.xml`` is generated), so a typo is an error rather than a silently unused key.
+Names, units and values are checked against the FMU's declared parameters (the declaration from
+which ``modelDescription.xml`` is generated: :data:`quadcosim.fmu.variables.PARAMETERS`), so a typo
+or a unit slip is an error rather than a silently unused key or a plant the FMU refuses.
+
+A scenario names a vehicle by a packaged name (``os4``) or by the path of its ``.toml`` file
+(:func:`is_vehicle_path`; relative to the scenario file's folder, :func:`resolve_vehicle_path`).
 
 Example
 -------
@@ -17,11 +21,12 @@ Example
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from importlib import resources
 from pathlib import Path
 
-from quadcosim.fmu.variables import PARAMETERS
+from quadcosim.fmu.variables import PARAMETERS, Variable
 
 #: tables holding metadata, not parameters
 _META_TABLES = ("vehicle",)
@@ -38,10 +43,49 @@ def packaged_vehicles() -> list[str]:
     return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
+def is_vehicle_path(ref: str | Path) -> bool:
+    """Whether a vehicle reference names a file (a ``.toml`` name or a path with a folder) rather
+    than a packaged definition, as :func:`load_vehicle` reads it."""
+    path = Path(ref)
+    return isinstance(ref, Path) or path.suffix == ".toml" or len(path.parts) > 1
+
+
+def resolve_vehicle_path(ref: str | Path, base: str | Path | None = None) -> Path:
+    """The absolute path of vehicle file ``ref``: a relative one is taken from folder ``base``
+    (a scenario file's folder; None: the working directory). The file need not exist."""
+    path = Path(ref).expanduser()
+    if not path.is_absolute():
+        path = Path(base if base is not None else Path.cwd()) / path
+    return Path(os.path.abspath(path))
+
+
+def admits(var: Variable, value: float) -> bool:
+    """Whether ``value`` is within parameter ``var``'s declared range (finite, ``minimum``
+    exclusive where declared so, ``maximum``)."""
+    if not math.isfinite(value):
+        return False
+    if var.minimum is not None and (value <= var.minimum if var.minimum_exclusive else value < var.minimum):
+        return False
+    return var.maximum is None or value <= var.maximum
+
+
+def range_of(var: Variable) -> str:
+    """Parameter ``var``'s declared range as text: ``(0, 1000] kg``, ``>= 0 m``, ``any``."""
+    unit = f" {var.unit}" if var.unit else ""
+    lo, hi = var.minimum, var.maximum
+    if lo is None and hi is None:
+        return "any finite number"
+    if hi is None:
+        return f"{'>' if var.minimum_exclusive else '>='} {lo:g}{unit}"
+    if lo is None:
+        return f"<= {hi:g}{unit}"
+    return f"{'(' if var.minimum_exclusive else '['}{lo:g}, {hi:g}]{unit}"
+
+
 def _resolve(ref: str | Path) -> tuple[str, str]:
     """(text, label) of a vehicle reference: a packaged name or a file path."""
     path = Path(ref)
-    if isinstance(ref, Path) or path.suffix == ".toml" or len(path.parts) > 1:
+    if is_vehicle_path(ref):
         if not path.is_file():
             raise VehicleError(f"vehicle file {path} does not exist")
         return path.read_text(encoding="utf-8"), str(path)
@@ -82,7 +126,8 @@ def parse_vehicle(text: str, label: str = "vehicle") -> dict[str, float]:
     ------
     VehicleError
         on a TOML syntax error, an unknown parameter name, a non-numeric value, a unit that
-        differs from the FMU's, an unknown entry key, a duplicate, or a non-integer ``layout``.
+        differs from the FMU's, an unknown entry key, a duplicate, a value outside the FMU's
+        declared range, or a non-integer ``layout``.
     """
     try:
         doc = tomllib.loads(text)
@@ -125,6 +170,9 @@ def parse_vehicle(text: str, label: str = "vehicle") -> dict[str, float]:
             value = _number(label, where, raw)
             if var.type == "Integer" and value != int(value):
                 raise VehicleError(f"{label}: {where} = {raw!r} must be an integer")
+            if not admits(var, value):
+                raise VehicleError(f"{label}: {where} = {raw!r} is out of the FMU's range: give a value in "
+                                   f"{range_of(var)}")
             out[name] = value
     return out
 

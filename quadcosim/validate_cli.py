@@ -1,7 +1,9 @@
 """``quadcosim validate FILE``: check scenario files without flying.
 
-Prints ``OK`` and a one-line summary per valid file; for an invalid one, every error (field path,
-problem, allowed values) on standard error, and exits with code 2.
+Prints ``OK`` and a one-line summary per valid file, and a warning on standard error when its
+run would take more than 5 GB of results or an hour of wall time (an estimate,
+:mod:`quadcosim.core.schema.estimate`; the file is still valid); for an invalid one, every error
+(field path, problem, allowed values) on standard error, and exits with code 2.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ def validate_files(files: list[str], dump: bool = False) -> int:
             status = 2
             continue
         print(f"OK {name}: {scenario.summary()}")
+        for warning in scenario.resource_warnings():
+            print(f"warning: {warning}", file=sys.stderr)
         if dump:
             print(dump_scenario(scenario))
     return status

@@ -255,9 +255,9 @@ class FullFrameReader:
                 and data[:3] == start
                 and data[5] == sysid
                 and data[7:10] == msgid_bytes
-                and crc(data[1:-CRC_LEN], extra) == data[-CRC_LEN:]
+                and crc(data[1:-2], extra) == data[-2:]  # CRC_LEN, HEADER_LEN as literals: constants folded
             ):
-                return unpack_from(data, HEADER_LEN)
+                return unpack_from(data, 10)
             return None
 
         #: ``read(data)``: the unpacked payload if ``data`` is exactly one such frame, else None

@@ -28,9 +28,10 @@ Every message has one layout (:data:`LAYOUTS`, checked against pymavlink's). Whe
 needs a narrower form it is built here from that layout: :func:`encode_hil_state_fields` (the
 state from plain floats, one pass), :func:`encode_hil_actuator_quad` (four rotor controls),
 :func:`decode_hil_state_values` (the state as plain floats) and :func:`actuator_quad_reader` /
-:func:`decode_hil_actuator_quad` (the four rotor controls of an answer). The general encoders
-call the fast ones, so the bytes are the same by construction; the tests check every encoder
-byte for byte against pymavlink's and every decoder against pymavlink's parser.
+:func:`decode_hil_actuator_quad` (the four rotor controls of an answer). The general
+``HIL_SENSOR`` and ``HIL_STATE_QUATERNION`` encoders call the fast ones, so their bytes are the
+same by construction; the tests check every encoder byte for byte against pymavlink's (the quad
+forms against the general ones too) and every decoder against pymavlink's parser.
 """
 
 from __future__ import annotations
@@ -629,9 +630,9 @@ def encode_hil_actuator_quad(
     return enc.frame(MSG_HIL_ACTUATOR_CONTROLS, payload)
 
 
-#: The autopilot's heartbeat (PX4 identifies itself so; ``base_mode`` set by the caller).
 def autopilot_heartbeat(armed: bool) -> Heartbeat:
-    """Heartbeat of an autopilot (quadrotor, PX4-like), armed or not."""
+    """Heartbeat of an autopilot (quadrotor, PX4-like), armed or not (``base_mode`` has
+    ``HIL_ENABLED``, and ``SAFETY_ARMED`` when armed)."""
     return Heartbeat(_mavlink.MAV_TYPE_QUADROTOR, _mavlink.MAV_AUTOPILOT_PX4, _actuator_mode(armed), 0, _mavlink.MAV_STATE_ACTIVE)
 
 

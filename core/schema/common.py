@@ -25,9 +25,32 @@ from quadcosim.core.schema.errors import problem, problems
 
 MODES = ("lockstep", "realtime")
 DISTURBANCE_KINDS = ("impulse", "step")
-#: names of vehicles, obstacles and scenarios (used in file names)
-NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
-NAME_ALLOWED = "letters, digits, '_', '.', '-' (no spaces, not starting with '.' or '-')"
+#: names of vehicles, obstacles and scenarios (used in file names: a run's folder is
+#: ``<name>_<YYYYmmdd-HHMMSS>``, a vehicle's files ``<sysid>_<name>.csv`` …); matched whole
+#: (``fullmatch``: ``$`` alone would let a final newline through)
+NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+#: longest name: the file names made of it stay far below the 255 bytes file systems allow
+MAX_NAME_LENGTH = 100
+NAME_ALLOWED = (f"1 to {MAX_NAME_LENGTH} letters, digits, '_', '.', '-' (no spaces or control characters, "
+                "not starting with '.' or '-')")
+
+# Physical ranges of the scenario's magnitudes: generous for any multirotor team (the plant
+# admits vehicles up to 1000 kg, quadcosim.fmu.variables), small enough that a typo or a unit
+# slip is refused before a run rather than flown to x = 1e90 m.
+#: longest simulated time, and the latest time of any event [s] (a day)
+MAX_TIME = 86400.0
+#: farthest position from home, per NED component [m] (the flat-earth frame of quadcosim.core.geo
+#: stays within metres of the WGS-84 ellipsoid out to ~100 km)
+MAX_DISTANCE = 1e5
+#: largest extent of a formation, an obstacle or an avoidance distance [m]
+MAX_EXTENT = 1e4
+#: largest external force, per component [N]: the weight of the heaviest vehicle the plant admits
+#: (1000 kg × ~10 m/s²)
+MAX_FORCE = 1e4
+#: largest external torque, per component [N·m]: that force at a 1 m lever
+MAX_TORQUE = 1e4
+#: largest wind speed, per component [m/s] (hurricane force is ~33 m/s; no multirotor flies in 50)
+MAX_WIND = 50.0
 
 
 class SchemaModel(BaseModel):
@@ -122,7 +145,12 @@ def _string(v: object) -> str:
 
 
 def _name(v: str) -> str:
-    if not NAME_RE.match(v):
+    bad = next((c for c in v if not c.isprintable()), None)
+    if bad is not None:
+        raise problem(f"{v!r} holds a control character ({bad!r} at {v.index(bad)})", NAME_ALLOWED)
+    if len(v) > MAX_NAME_LENGTH:
+        raise problem(f"{v[:20]!r}… is {len(v)} characters long", NAME_ALLOWED)
+    if not NAME_RE.fullmatch(v):
         raise problem(f"{v!r} is not a valid name", NAME_ALLOWED)
     return v
 
@@ -140,7 +168,7 @@ Integer = Annotated[int, BeforeValidator(_integer)]
 Bool = Annotated[bool, BeforeValidator(_boolean)]
 Text = Annotated[str, BeforeValidator(_string)]
 Name = Annotated[str, BeforeValidator(_string), AfterValidator(_name),
-                 WithJsonSchema({"type": "string", "pattern": NAME_RE.pattern})]
+                 WithJsonSchema({"type": "string", "pattern": f"^{NAME_RE.pattern}$", "maxLength": MAX_NAME_LENGTH})]
 FilePath = Annotated[Path | None, BeforeValidator(_path), WithJsonSchema({"type": "string"})]
 
 
@@ -198,6 +226,9 @@ def vector(n: int, *, bound: float | None = None, unit: str = "", sizes: Sequenc
 
 Vec2 = vector(2)
 Vec3 = vector(3)
+Force = vector(3, bound=MAX_FORCE, unit="N")
+Torque = vector(3, bound=MAX_TORQUE, unit="N·m")
+WindVelocity = vector(3, bound=MAX_WIND, unit="m/s")
 
 
 # --------------------------------------------------------------------------------------------
@@ -318,9 +349,13 @@ class Home(SchemaModel):
 class Wind(SchemaModel):
     """Wind: a constant NED velocity plus gusts, a first-order Gauss–Markov process per axis."""
 
-    velocity: Vec3 = key((0.0, 0.0, 0.0), "Mean wind velocity, NED", "m/s")
-    gust_std: Number = number(0.0, "Standard deviation of each gust component (0 = no gusts)", "m/s", ge=0.0, le=50.0)
-    gust_tau: Number = number(2.0, "Correlation time of the gusts", "s", gt=0.0)
+    velocity: WindVelocity = key((0.0, 0.0, 0.0), "Mean wind velocity, NED", "m/s")
+    gust_std: Number = number(0.0, "Standard deviation of each gust component (0 = no gusts)", "m/s", ge=0.0,
+                              le=MAX_WIND)
+    gust_tau: Number = number(2.0, "Correlation time of the gusts", "s", gt=0.0, le=3600.0)
+
+
+_DURATION_ALLOWED = f"a number in (0, {MAX_TIME:g}] s, or inf with kind = 'step' (held to the end of the run)"
 
 
 class DisturbanceEvent(SchemaModel):
@@ -329,11 +364,12 @@ class DisturbanceEvent(SchemaModel):
 
     kind: DisturbanceKind = key("impulse", "`impulse` (a short pulse of `duration`) or `step` (held from `time` "
                                            "for `duration`)")
-    time: Number = number(..., "Start, simulation time", "s", ge=0.0)
+    time: Number = number(..., "Start, simulation time", "s", ge=0.0, le=MAX_TIME)
     duration: Number = number(0.1, "Length of the event (an impulse lasts a finite time)", "s", gt=0.0, finite=False,
-                              default_doc="`0.1` (impulse), `inf` (step: to the end of the run)")
-    force: Vec3 = key((0.0, 0.0, 0.0), "Force at the centre of mass, NED", "N", extra={"x-type": "[fx, fy, fz]"})
-    torque: Vec3 = key((0.0, 0.0, 0.0), "Torque, body FRD axes", "N·m", extra={"x-type": "[tx, ty, tz]"})
+                              default_doc="`0.1` (impulse), `inf` (step: to the end of the run)",
+                              allowed=_DURATION_ALLOWED)
+    force: Force = key((0.0, 0.0, 0.0), "Force at the centre of mass, NED", "N", extra={"x-type": "[fx, fy, fz]"})
+    torque: Torque = key((0.0, 0.0, 0.0), "Torque, body FRD axes", "N·m", extra={"x-type": "[tx, ty, tz]"})
 
     @model_validator(mode="before")
     @classmethod
@@ -347,6 +383,9 @@ class DisturbanceEvent(SchemaModel):
         if self.kind == "impulse" and math.isinf(self.duration):
             raise problems("DisturbanceEvent", [(("duration",), "an impulse lasts a finite time, got inf",
                                                  "a finite duration, or kind = 'step'")])
+        if math.isfinite(self.duration) and self.duration > MAX_TIME:
+            raise problems("DisturbanceEvent", [(("duration",), f"{self.duration!r} is out of range",
+                                                 _DURATION_ALLOWED)])
         return self
 
     def event(self) -> DisturbanceEvent:

@@ -24,10 +24,14 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import tomli_w
-from pydantic import AfterValidator, BeforeValidator, ValidationError, WithJsonSchema, model_validator
+from pydantic import AfterValidator, BeforeValidator, ValidationError, ValidationInfo, WithJsonSchema, model_validator
 
+from quadcosim.core.schema import estimate
 from quadcosim.core.schema.common import (
     DISTURBANCE_KINDS,
+    MAX_DISTANCE,
+    MAX_EXTENT,
+    MAX_TIME,
     MODES,
     NAME_ALLOWED,
     DisturbanceEvent,
@@ -38,7 +42,6 @@ from quadcosim.core.schema.common import (
     Number,
     SchemaModel,
     Text,
-    Vec2,
     Wind,
     Bool,
     choice,
@@ -57,8 +60,16 @@ from quadcosim.core.schema.common import (
 )
 from quadcosim.core.schema.errors import Loc, ScenarioError, problem, problems
 from quadcosim.core.schema.messages import messages
-from quadcosim.core.schema.plant import PlantOverrides, plant_parameters
-from quadcosim.core.vehicle import packaged_vehicles
+from quadcosim.core.schema.plant import PlantOverrides, combination_problems, plant_parameters
+from quadcosim.core.vehicle import (
+    VehicleError,
+    is_vehicle_path,
+    load_vehicle,
+    packaged_vehicles,
+    range_of,
+    resolve_vehicle_path,
+)
+from quadcosim.fmu.variables import PARAMETERS
 
 Vec3 = tuple[float, float, float]
 
@@ -76,6 +87,7 @@ SIDE_RULES = ("away", "left", "right")
 TIE_SIDES = ("left", "right")
 
 DEFAULT_EPOCH = _dt.datetime(2024, 1, 1, tzinfo=_dt.timezone.utc)
+_UNIX_EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
 DEFAULT_ALTITUDE = 10.0
 
 #: bounds of a team vehicle's start state (a flyable recovery, not a numerical stunt)
@@ -83,6 +95,9 @@ MAX_START_TILT = 1.2  # rad, |φ|, |θ| (beyond ~70° the thrust can no longer h
 MAX_START_RATE = 20.0  # rad/s, |p|, |q|, |r|
 MAX_START_SPEED = 20.0  # m/s, each velocity component
 MAX_START_OFFSET = 100.0  # m, each offset component
+#: most vehicles of a scenario, team and moving obstacles together: vehicle i is MAVLink system
+#: id i + 1, and MAVLink has 255 of them, the last one the ground stations' (QGroundControl, MAVProxy)
+MAX_VEHICLES = 254
 
 
 def known_vehicle_definitions() -> tuple[str, ...]:
@@ -109,10 +124,34 @@ def default_triangle_offsets(n_followers: int, spacing: float) -> tuple[Vec3, ..
 _KNOWN_VEHICLES = known_vehicle_definitions()
 
 
-def _known_vehicle(v: str) -> str:
-    if v not in _KNOWN_VEHICLES:
-        raise problem(f"unknown vehicle definition {v!r}", ", ".join(_KNOWN_VEHICLES))
-    return v
+_VEHICLE_ALLOWED = (", ".join(_KNOWN_VEHICLES) + ", or the path of a vehicle file (.toml; relative to the "
+                    "scenario file's folder), e.g. a copy of scenarios/vehicles/os4.toml")
+
+
+def _known_vehicle(v: str, info: ValidationInfo) -> str:
+    """A packaged vehicle name, or the path of a vehicle file: made absolute (a relative one from
+    the scenario file's folder, the context's ``base``) and read, so a run's processes (which
+    read it by that path) and its dumped ``scenario.toml`` find the same file."""
+    if v in _KNOWN_VEHICLES:
+        return v
+    if not is_vehicle_path(v):
+        raise problem(f"unknown vehicle definition {v!r}", _VEHICLE_ALLOWED)
+    if not v.endswith(".toml"):
+        raise problem(f"vehicle file {v!r} is not a .toml file", _VEHICLE_ALLOWED)
+    base = (info.context or {}).get("base") if isinstance(info.context, dict) else None
+    path = resolve_vehicle_path(v, base)
+    if not path.is_file():
+        given = "" if Path(v).expanduser().is_absolute() else f" ({v!r} from the folder {base or Path.cwd()})"
+        raise problem(f"vehicle file {path} does not exist{given}",
+                      "the path of an existing .toml vehicle file (copy scenarios/vehicles/os4.toml and edit it; "
+                      "relative to the scenario file's folder), or " + ", ".join(_KNOWN_VEHICLES))
+    try:
+        load_vehicle(path)
+    except (VehicleError, OSError, UnicodeDecodeError) as exc:
+        raise problem(f"vehicle file {path} is not a valid vehicle definition: {exc}",
+                      "a vehicle file as scenarios/vehicles/os4.toml: FMU parameter names, SI units, values in the "
+                      "FMU's ranges") from None
+    return str(path)
 
 
 def _epoch(v: object) -> _dt.datetime:
@@ -126,7 +165,12 @@ def _epoch(v: object) -> _dt.datetime:
         raise problem(f"must be a date-time, got {type_name(v)} {v!r}", allowed)
     if v.tzinfo is None:
         raise problem(f"{v.isoformat()} has no UTC offset", allowed)
-    return v.astimezone(_dt.timezone.utc)
+    v = v.astimezone(_dt.timezone.utc)
+    if v < _UNIX_EPOCH:
+        # tlog records are stamped in microseconds since 1970 (unsigned)
+        raise problem(f"{v.isoformat()} is before 1970-01-01T00:00:00Z (tlog stamps count from there)",
+                      "a date-time from 1970-01-01T00:00:00Z on")
+    return v
 
 
 _check_euler_shape = vector_check((2, 3))
@@ -154,25 +198,33 @@ TieSide = choice(TIE_SIDES)
 Controller = choice(CONTROLLERS)
 StateSource = choice(STATE_SOURCES)
 Start = choice(STARTS)
-VehicleRef = Annotated[Text, AfterValidator(_known_vehicle), WithJsonSchema({"type": "string", "enum": list(_KNOWN_VEHICLES)})]
+VehicleRef = Annotated[Text, AfterValidator(_known_vehicle),
+                       WithJsonSchema({"anyOf": [{"type": "string", "enum": list(_KNOWN_VEHICLES)},
+                                                 {"type": "string", "pattern": r"\.toml$"}]})]
 Epoch = Annotated[_dt.datetime, BeforeValidator(_epoch), WithJsonSchema({"type": "string", "format": "date-time"})]
 #: a team vehicle's position: [x, y] or [x, y, z] in the file (z filled in by the scenario)
-Position = vector(3, sizes=(2, 3))
+Position = vector(3, sizes=(2, 3), bound=MAX_DISTANCE, unit="m")
 #: a follower's offset: [x, y] (z = 0) or [x, y, z]
-Offset = vector(3, sizes=(2, 3), pad=0.0)
+Offset = vector(3, sizes=(2, 3), pad=0.0, bound=MAX_EXTENT, unit="m")
+#: a point of a path, NED [x, y]
+Point = vector(2, bound=MAX_DISTANCE, unit="m")
 StartOffset = vector(3, bound=MAX_START_OFFSET, unit="m")
 StartVelocity = vector(3, bound=MAX_START_SPEED, unit="m/s")
 StartRates = vector(3, bound=MAX_START_RATE, unit="rad/s")
 Euler = Annotated[Vec3, BeforeValidator(_euler), WithJsonSchema(vector_schema((2, 3)))]
-Waypoints = tuple[Vec2, ...]
+Waypoints = tuple[Point, ...]
 
 
-_VEHICLE_DOC = "Vehicle definition in `scenarios/vehicles/`: the plant's true and the autopilot's nominal parameters"
+_VEHICLE_DOC = ("Vehicle definition: a name in `scenarios/vehicles/`, or the path of a vehicle file (`.toml`, relative "
+                "to the scenario file's folder; stored absolute): the plant's true and the autopilot's nominal parameters")
 _PLANT_DOC = ("Overrides of the *plant's* parameters only (robustness studies), FMU names and SI units, e.g. "
-              "`m = 0.6`; the autopilot keeps the nominal values of `vehicle`; not the initial state")
-_WAYPOINTS_ALLOWED = "a list of at least {} [x, y] pairs (NED m)"
-_PLANT_ALLOWED = ("FMU parameters " + ", ".join(plant_parameters()) + ", each within the FMU's declared range "
-                  "(quadcosim.fmu.variables)")
+              "`m = 0.6`; the autopilot keeps the nominal values of `vehicle`; not the initial state; with the "
+              "vehicle's other values they pass the FMU's checks between parameters (principal inertias each ≤ the "
+              "sum of the other two, `dt_internal` ≤ 2·`tau_motor`)")
+_WAYPOINTS_ALLOWED = "a list of at least {} [x, y] pairs (NED m, each component in [-%g, %g])" % (MAX_DISTANCE,
+                                                                                                  MAX_DISTANCE)
+_PLANT_ALLOWED = ("FMU parameters in the FMU's declared ranges (quadcosim.fmu.variables): "
+                  + ", ".join(f"{n} {range_of(PARAMETERS[n])}" for n in plant_parameters()))
 
 
 # --------------------------------------------------------------------------------------------
@@ -206,7 +258,7 @@ class TeamVehicle(SchemaModel):
                                   "−formation.altitude (`start = \"hover\"`) or 0 (`\"ground\"`, where z must be 0); "
                                   "z ≤ 0", "m")
     yaw: Number = number(0.0, "Start heading ψ, also the yaw reference", "rad", ge=-math.pi, le=math.pi)
-    vehicle: VehicleRef = key("os4", _VEHICLE_DOC, allowed=", ".join(_KNOWN_VEHICLES))
+    vehicle: VehicleRef = key("os4", _VEHICLE_DOC, allowed=_VEHICLE_ALLOWED)
     plant: PlantOverrides = key((), _PLANT_DOC, "SI", allowed=_PLANT_ALLOWED, default_doc="`{}`", extra={"default": {}})
     initial: StartState | None = key(None, "The plant's start state where it differs from `position`/`yaw` and "
                                            "rest (`start = \"hover\"` only); absent: at rest at `position`, level, "
@@ -229,10 +281,13 @@ class TeamVehicle(SchemaModel):
         return {**data, "initial": initial}
 
     @model_validator(mode="after")
-    def _above_ground(self) -> TeamVehicle:
+    def _above_ground_and_a_plant_the_fmu_takes(self) -> TeamVehicle:
         z = self.position[2]
+        found = combination_problems(self.vehicle, self.plant)
         if z > 0.0:
-            raise problems("TeamVehicle", [(("position",), f"z = {z!r} m is below the ground (NED, z down)", "z <= 0")])
+            found.insert(0, (("position",), f"z = {z!r} m is below the ground (NED, z down)", "z <= 0"))
+        if found:
+            raise problems("TeamVehicle", found)
         return self
 
 
@@ -243,19 +298,20 @@ class Formation(SchemaModel):
                                    "leader), `line` (single file along the path) or `custom` (needs `offsets`)")
     offsets: tuple[Offset, ...] = key((), "Offset of each follower from the leader, in team order of the followers, "
                                           "in `frame`; not allowed with `line`", "m",
-                                      allowed="one [x, y] or [x, y, z] per follower (m)",
+                                      allowed=f"one [x, y] or [x, y, z] per follower (m, each component in "
+                                              f"[-{MAX_EXTENT:g}, {MAX_EXTENT:g}])",
                                       default_doc="triangle from `spacing`")
     spacing: Number = number(5.0, "Triangle leg along x and y: follower k (0-based) at (−a, ±a), "
-                                  "a = spacing·(k//2 + 1), even k to +y (paper: 5 m)", "m", gt=0.0)
+                                  "a = spacing·(k//2 + 1), even k to +y (paper: 5 m)", "m", gt=0.0, le=MAX_EXTENT)
     frame: Frame = key("world", "`world` (offsets in NED, the paper's choice) or `leader_heading` (x along the "
                                 "leader's path heading, y to its right)")
     altitude: Number = number(DEFAULT_ALTITUDE, "Formation altitude above home (z = −altitude)", "m", gt=0.0, le=1000.0)
     line_spacing: Number = number(10.0, "Distance along the path between successive vehicles in the line formation",
-                                  "m", gt=0.0)
+                                  "m", gt=0.0, le=MAX_EXTENT)
     transition_time: Number = number(8.0, "Shortest shape transition; lengthened until every velocity component "
-                                          "stays within the limit", "s", gt=0.0)
+                                          "stays within the limit", "s", gt=0.0, le=MAX_TIME)
     join_time: Number = number(15.0, "Shortest time for followers to move from their start positions into their "
-                                     "slots", "s", gt=0.0)
+                                     "slots", "s", gt=0.0, le=MAX_TIME)
 
     def unused_keys(self) -> tuple[str, ...]:
         return ("offsets",) if self.shape == "line" else ()
@@ -280,14 +336,15 @@ class LeaderPath(SchemaModel):
                                "m", allowed=_WAYPOINTS_ALLOWED.format(1), default_doc="required for `waypoints`")
     heading: Number = number(0.0, "`straight` only: direction of travel, clockwise from north (x)", "deg",
                              ge=-360.0, le=360.0)
-    length: Number = number(0.0, "`straight` only: path length", "m", gt=0.0, default_doc="required for `straight`")
-    speed: Number = number(1.5, "Cruise speed along the path, ≤ `velocity_limit`", "m/s", gt=0.0)
+    length: Number = number(0.0, "`straight` only: path length", "m", gt=0.0, le=MAX_DISTANCE,
+                            default_doc="required for `straight`")
+    speed: Number = number(1.5, "Cruise speed along the path, ≤ `velocity_limit`", "m/s", gt=0.0, le=20.0)
     velocity_limit: Number = number(2.0, "Limit of each velocity component of every reference (paper: 2 m/s)", "m/s",
                                     gt=0.0, le=20.0)
     acceleration: Number = number(0.3, "Peak tangential acceleration of the speed profile", "m/s²", gt=0.0, le=10.0)
     corner_radius: Number = number(5.0, "Radius of the arcs that round the polyline's corners and join a bypass "
-                                        "to the path", "m", gt=0.0)
-    start_time: Number = number(0.0, "The leader holds its start position until this time", "s", ge=0.0)
+                                        "to the path", "m", gt=0.0, le=MAX_EXTENT)
+    start_time: Number = number(0.0, "The leader holds its start position until this time", "s", ge=0.0, le=MAX_TIME)
 
     def unused_keys(self) -> tuple[str, ...]:
         return ("waypoints",) if self.kind == "straight" else ("heading", "length")
@@ -321,12 +378,12 @@ class StationaryObstacle(SchemaModel):
     """A rectangle in the horizontal plane, x_min..x_max × y_min..y_max NED, from the ground up to ``height``."""
 
     name: Name = key(..., "Unique name among all vehicles and obstacles", allowed=NAME_ALLOWED)
-    x_min: Number = number(..., "South edge, NED x", "m")
-    x_max: Number = number(..., "North edge, NED x (> x_min)", "m")
-    y_min: Number = number(..., "West edge, NED y", "m")
-    y_max: Number = number(..., "East edge, NED y (> y_min)", "m")
+    x_min: Number = number(..., "South edge, NED x", "m", ge=-MAX_DISTANCE, le=MAX_DISTANCE)
+    x_max: Number = number(..., "North edge, NED x (> x_min)", "m", ge=-MAX_DISTANCE, le=MAX_DISTANCE)
+    y_min: Number = number(..., "West edge, NED y", "m", ge=-MAX_DISTANCE, le=MAX_DISTANCE)
+    y_max: Number = number(..., "East edge, NED y (> y_min)", "m", ge=-MAX_DISTANCE, le=MAX_DISTANCE)
     height: Number | None = number(None, "Top above home; absent: taller than any flight (the team ignores an "
-                                         "obstacle it flies over by more than δ_d)", "m", gt=0.0,
+                                         "obstacle it flies over by more than δ_d)", "m", gt=0.0, le=MAX_EXTENT,
                                    default_doc="none (taller than any flight)")
 
     @model_validator(mode="after")
@@ -349,33 +406,41 @@ class MovingObstacle(SchemaModel):
     speed: Number = number(..., "Cruise speed along its path", "m/s", gt=0.0, le=20.0)
     altitude: Number = number(DEFAULT_ALTITUDE, "Flight altitude above home", "m", gt=0.0, le=1000.0,
                               default_doc="`formation.altitude`")
-    vehicle: VehicleRef = key("os4", "Vehicle definition, as for the team", allowed=", ".join(_KNOWN_VEHICLES))
-    start_time: Number = number(0.0, "It hovers at its first waypoint until this time", "s", ge=0.0)
+    vehicle: VehicleRef = key("os4", "Vehicle definition, as for the team", allowed=_VEHICLE_ALLOWED)
+    start_time: Number = number(0.0, "It hovers at its first waypoint until this time", "s", ge=0.0, le=MAX_TIME)
     broadcast_rate: Number = number(10.0, "Rate of its `GLOBAL_POSITION_INT` broadcasts, the only thing the team "
                                           "knows of it", "Hz", ge=10.0, le=1000.0)
     plant: PlantOverrides = key((), "Plant parameter overrides, as for the team", "SI", allowed=_PLANT_ALLOWED,
                                 default_doc="`{}`", extra={"default": {}})
+
+    @model_validator(mode="after")
+    def _plant_fits_the_fmu(self) -> MovingObstacle:
+        found = combination_problems(self.vehicle, self.plant)
+        if found:
+            raise problems("MovingObstacle", found)
+        return self
 
 
 class Avoidance(SchemaModel):
     """Obstacle avoidance settings."""
 
     safety_radius: Number = number(20.0, "Radius of the leader's safety zone: a stationary obstacle inside it is "
-                                         "detected", "m", gt=0.0)
-    protected_distance: Number = number(10.0, "Distance every team member keeps from moving obstacles", "m", gt=0.0)
+                                         "detected", "m", gt=0.0, le=MAX_EXTENT)
+    protected_distance: Number = number(10.0, "Distance every team member keeps from moving obstacles", "m", gt=0.0,
+                                        le=MAX_EXTENT)
     safety_distance: Number = number(5.0, "δ_d: margin added to the obstacle's circumscribed radius R_c for the "
-                                          "bypass arc", "m", ge=0.0)
+                                          "bypass arc", "m", ge=0.0, le=MAX_EXTENT)
     side_rule: SideRule = key("away", "`away`: bypass on the side of the path away from the obstacle's centre "
                                       "(fewest metres of detour); `left` / `right`: always that side")
     tie_side: TieSide = key("right", "With `away`, the side taken when the path runs through the centre")
     member_distance: Number = number(5.0, "Smallest distance between team members the formation slots must keep",
-                                     "m", gt=0.0)
-    horizon: Number = number(40.0, "Look-ahead of the moving-obstacle conflict prediction", "s", gt=0.0)
+                                     "m", gt=0.0, le=MAX_EXTENT)
+    horizon: Number = number(40.0, "Look-ahead of the moving-obstacle conflict prediction", "s", gt=0.0, le=MAX_TIME)
     margin: Number = number(1.5, "Kept on top of `protected_distance` by the evasion plan (estimation lag, "
-                                 "tracking error)", "m", ge=0.0)
-    max_offset: Number = number(30.0, "Largest lateral evasion offset of the team", "m", gt=0.0)
+                                 "tracking error)", "m", ge=0.0, le=MAX_EXTENT)
+    max_offset: Number = number(30.0, "Largest lateral evasion offset of the team", "m", gt=0.0, le=MAX_EXTENT)
     offset_rate: Number = number(1.0, "Largest rate of the lateral evasion offset, ≤ `path.velocity_limit`", "m/s",
-                                 gt=0.0)
+                                 gt=0.0, le=20.0)
 
 
 class _Target(SchemaModel):
@@ -405,7 +470,7 @@ class Scenario(SchemaModel):
     """A whole run: its team, formation, path, obstacles, disturbances, wind, sensors and results."""
 
     name: Name = key(..., "Name of the run (used in folder names)", allowed=NAME_ALLOWED)
-    duration: Number = number(..., "Simulated time", "s", gt=0.0, le=86400.0)
+    duration: Number = number(..., "Simulated time", "s", gt=0.0, le=MAX_TIME)
     team: tuple[TeamVehicle, ...] = key(..., "The team, one table per vehicle (system id = place + 1)")
     description: Text = key("", "Free text")
     dt: Number = dt_key()
@@ -502,6 +567,13 @@ class Scenario(SchemaModel):
             register(("team", i), v.name)
         if not self.team:
             found.append((("team",), "no vehicles", "at least one [[team]] table with role = 'leader'"))
+        n_vehicles = len(self.team) + len(self.moving_obstacles)
+        if n_vehicles > MAX_VEHICLES:
+            where = "team" if len(self.team) > MAX_VEHICLES else "moving_obstacles"
+            found.append(((where,), f"{n_vehicles} vehicles ({len(self.team)} in the team, {len(self.moving_obstacles)} "
+                          f"moving obstacles) but MAVLink has system ids 1..{MAX_VEHICLES} for them (vehicle i is "
+                          f"system id i + 1; 255 is the ground stations')",
+                          f"at most {MAX_VEHICLES} vehicles, team and moving_obstacles together"))
         leaders = [v.name for v in self.team if v.role == "leader"]
         if self.team and len(leaders) != 1:
             found.append((("team",), f"{len(leaders)} leaders ({', '.join(leaders) or 'none'})",
@@ -576,6 +648,20 @@ class Scenario(SchemaModel):
         """Number of exchange steps in the run."""
         return int(round(self.duration / self.dt))
 
+    def estimated_disk_bytes(self) -> int:
+        """Bytes the results folder of one run will take (:mod:`quadcosim.core.schema.estimate`)."""
+        return estimate.estimated_disk_bytes(self)
+
+    def estimated_wall_s(self, mode: str | None = None, speed: float | None = None) -> float:
+        """Wall-clock seconds one run will take (``mode``, ``speed``: the run's when they override
+        the scenario's; :mod:`quadcosim.core.schema.estimate`)."""
+        return estimate.estimated_wall_s(self, mode, speed)
+
+    def resource_warnings(self, runs: int = 1, mode: str | None = None, speed: float | None = None) -> list[str]:
+        """Warnings before ``runs`` runs: results above 5 GB, a wall time above 1 h
+        (:func:`quadcosim.core.schema.estimate.warnings`); empty when neither."""
+        return estimate.warnings(self, runs, mode, speed)
+
     def summary(self) -> str:
         """One line: name, duration, vehicles, obstacles."""
         return (
@@ -601,8 +687,11 @@ SECTIONS: tuple[tuple[str, type[SchemaModel]], ...] = (
 # --------------------------------------------------------------------------------------------
 
 
-def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenario:
+def parse_scenario(data: Mapping[str, Any], source: str = "scenario", *, base: str | Path | None = None) -> Scenario:
     """Validate a decoded TOML document and return the Scenario.
+
+    ``base`` is the folder relative vehicle file paths are taken from (:func:`load_scenario`:
+    the scenario file's; None: the working directory); the model holds them absolute.
 
     Raises
     ------
@@ -612,18 +701,19 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
     if not isinstance(data, Mapping):
         raise ScenarioError([f"(file): must be a table, got {type_name(data)}; allowed: a TOML document"], source)
     try:
-        return Scenario.model_validate(dict(data))
+        return Scenario.model_validate(dict(data), context={"base": None if base is None else str(base)})
     except ValidationError as exc:
         raise ScenarioError(messages(exc, Scenario), source) from None
 
 
-def loads_scenario(text: str, source: str = "scenario") -> Scenario:
-    """Parse and validate scenario TOML text (see :func:`parse_scenario`)."""
+def loads_scenario(text: str, source: str = "scenario", *, base: str | Path | None = None) -> Scenario:
+    """Parse and validate scenario TOML text (see :func:`parse_scenario`; ``base``: the folder
+    relative vehicle file paths are taken from, None: the working directory)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError([f"(file): not valid TOML: {exc}; allowed: TOML 1.0 syntax"], source) from exc
-    return parse_scenario(data, source)
+    return parse_scenario(data, source, base=base)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -647,7 +737,7 @@ def load_scenario(path: str | Path) -> Scenario:
                              "allowed: a TOML file in UTF-8"], str(path)) from None  # fmt: skip
     if "\x00" in text:
         raise ScenarioError([f"(file): {path} holds NUL bytes (a binary file?); allowed: a TOML file in UTF-8"], str(path))
-    return loads_scenario(text, str(path))
+    return loads_scenario(text, str(path), base=path.absolute().parent)
 
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:

@@ -62,6 +62,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _warn_before_the_run(args: argparse.Namespace) -> None:
+    """Warn (standard error) when the run's results would exceed 5 GB or its wall time an hour
+    (:mod:`quadcosim.core.schema.estimate`); a scenario that does not load is the run's to report."""
+    from quadcosim.core.schema.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError:
+        return
+    for warning in scenario.resource_warnings(runs=2 if args.compare else 1,
+                                              mode="realtime" if args.realtime else None, speed=args.speed):
+        print(f"warning: {warning}", file=sys.stderr)
+
+
 def main(args: argparse.Namespace) -> int:
     """Entry point of ``quadcosim run``."""
     from quadcosim.run.runner import RunError, run_compare, run_scenario
@@ -97,6 +111,7 @@ def main(args: argparse.Namespace) -> int:
         # the controller process inherits the key; it stays out of the results folder's files
         os.environ[SIGNING_KEY_ENV] = args.signing_key
         os.environ[REQUIRE_SIGNING_ENV] = "1" if args.require_signing else "0"
+    _warn_before_the_run(args)
     kwargs = dict(port_offset=args.port_offset, realtime=args.realtime, speed=args.speed,
                   progress=not args.no_progress, gateway_processes=args.gateway_processes,
                   ground_links=args.ground_links)  # fmt: skip

@@ -64,8 +64,8 @@ def test_plant_overrides_follow_the_fmus_parameter_table() -> None:
     team = [{"name": "l", "role": "leader", "position": [0.0, 0.0], "plant": {"m": -0.1, "omega_max": "fast"}}]
     with pytest.raises(ScenarioError) as info:
         parse_scenario({**MINIMAL, "team": team})
-    assert "team[0].plant.m: -0.1 is out of range; allowed: a number >= 0 kg" in info.value.errors
-    assert "team[0].plant.omega_max: must be a number, got string 'fast'; allowed: a number >= 0 rad/s" in info.value.errors
+    assert "team[0].plant.m: -0.1 is out of range; allowed: a number in (0, 1000] kg" in info.value.errors
+    assert "team[0].plant.omega_max: must be a number, got string 'fast'; allowed: a number in (0, 10000] rad/s" in info.value.errors
     # a parameter the FMU declares no minimum for may be negative
     team[0]["plant"] = {"blade_twist": -0.05}
     assert dict(parse_scenario({**MINIMAL, "team": team}).team[0].plant) == {"blade_twist": -0.05}
