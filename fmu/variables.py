@@ -245,3 +245,5 @@ VARIABLES: tuple[Variable, ...] = tuple(_params() + _inputs() + _outputs())
 
 #: parameter name -> Variable
 PARAMETERS: dict[str, Variable] = {v.name: v for v in VARIABLES if v.causality == "parameter"}
+#: the output names in their declared order (the order of the gateway's plant rows)
+OUTPUTS: tuple[str, ...] = tuple(v.name for v in VARIABLES if v.causality == "output")

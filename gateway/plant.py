@@ -46,6 +46,8 @@ from fmpy import fmi2
 from fmpy.fmi1 import FMICallException  # fmpy raises it for FMI 2 calls too (it lives in fmi1)
 from fmpy.logging import addLoggerProxy
 
+from quadcosim.fmu.variables import OUTPUTS
+
 log = logging.getLogger(__name__)
 
 #: FMU inputs, in the order of :attr:`Plant.inputs` (DESIGN.md names; SI units).
@@ -55,18 +57,11 @@ TORQUE_INPUTS = ("tau_ext_x", "tau_ext_y", "tau_ext_z")  # N·m, body FRD
 WIND_INPUTS = ("wind_x", "wind_y", "wind_z")  # m/s, NED
 INPUT_NAMES = ROTOR_INPUTS + FORCE_INPUTS + TORQUE_INPUTS + WIND_INPUTS
 
-#: FMU outputs, in the order of :meth:`Plant.outputs` (DESIGN.md names; SI units).
-#: ``on_ground`` is the FMU's one Boolean output, given as 0.0 / 1.0.
-OUTPUT_NAMES = (
-    "x", "y", "z",  # m, NED
-    "vx", "vy", "vz",  # m/s, NED
-    "phi", "theta", "psi",  # rad, ZYX Euler
-    "p", "q", "r",  # rad/s, body FRD
-    "qw", "qx", "qy", "qz",  # body→NED quaternion, scalar first
-    "acc_x", "acc_y", "acc_z",  # m/s², specific force, body FRD
-    "omega_1", "omega_2", "omega_3", "omega_4",  # rad/s, actual rotor speeds
-    "on_ground",  # Boolean
-)  # fmt: skip
+#: FMU outputs, in the order of :meth:`Plant.outputs`: the FMU's declared outputs (DESIGN.md
+#: names, SI units: x y z [m] and vx vy vz [m/s] NED, phi theta psi [rad] ZYX, p q r [rad/s] body
+#: FRD, qw qx qy qz body→NED, acc_x acc_y acc_z [m/s²] specific force body FRD, omega_1…4
+#: [rad/s] actual rotor speeds, on_ground). ``on_ground`` is the one Boolean, given as 0.0 / 1.0.
+OUTPUT_NAMES = OUTPUTS
 OUTPUT_INDEX = {name: i for i, name in enumerate(OUTPUT_NAMES)}
 _BOOLEAN_OUTPUTS = ("on_ground",)
 _REAL_OUTPUTS = tuple(n for n in OUTPUT_NAMES if n not in _BOOLEAN_OUTPUTS)

@@ -27,6 +27,8 @@ import logging
 import re
 from pathlib import Path
 
+from quadcosim.fmu.variables import OUTPUTS
+
 log = logging.getLogger(__name__)
 
 
@@ -40,12 +42,8 @@ TIMING_FILE = "timing.json"
 REPORT_FILE = "report.md"
 UNITS_FILE = "units.json"
 
-#: FMU outputs in the order the gateway writes them (DESIGN: "The plant FMU").
-PLANT_OUTPUTS: tuple[str, ...] = (
-    "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
-    "qw", "qx", "qy", "qz", "acc_x", "acc_y", "acc_z",
-    "omega_1", "omega_2", "omega_3", "omega_4", "on_ground",
-)
+#: FMU outputs in the order the gateway writes them: the FMU's declared outputs.
+PLANT_OUTPUTS: tuple[str, ...] = OUTPUTS
 #: Controller columns (DESIGN: "Results folder").
 CONTROL_COLUMNS: tuple[str, ...] = (
     "x_ref", "y_ref", "z_ref", "phi_ref", "theta_ref", "psi_ref",
