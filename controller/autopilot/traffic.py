@@ -28,12 +28,14 @@ import socket
 import time
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from quadcosim.core import ports
 from quadcosim.core.geo import Home
-from quadcosim.core.link.framing import FrameParser
-from quadcosim.core.link.messages import MSG_GLOBAL_POSITION_INT, decode_global_position_int
+from quadcosim.core.link.framing import Encoder, FrameParser
+from quadcosim.core.link.messages import (
+    MAV_CMD_REQUEST_MESSAGE, MSG_COMMAND_LONG, MSG_GLOBAL_POSITION_INT, decode_command_long, decode_global_position_int,
+    encode_request_message,
+)
 
 log = logging.getLogger(__name__)
 
@@ -41,13 +43,6 @@ log = logging.getLogger(__name__)
 REQUEST_EVERY = 0.2
 #: broadcasts an obstacle keeps to answer such requests (at 10 Hz: the last 25 s)
 HISTORY = 256
-
-
-def _request_frame(mav: mavlink.MAVLink, sysid: int, stamp_ms: int) -> bytes:
-    """``MAV_CMD_REQUEST_MESSAGE`` of obstacle ``sysid``'s ``GLOBAL_POSITION_INT`` stamped ``stamp_ms``."""
-    msg = mavlink.MAVLink_command_long_message(sysid, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                               float(MSG_GLOBAL_POSITION_INT), float(stamp_ms), 0, 0, 0, 0, 0)  # fmt: skip
-    return bytes(msg.pack(mav))
 
 
 class TrafficBroadcaster:
@@ -70,8 +65,7 @@ class TrafficBroadcaster:
         self.traffic_addr = traffic_addr
         self.sysid = sysid
         self.history: dict[int, bytes] = {}
-        self._mav = mavlink.MAVLink(None)
-        self._mav.robust_parsing = True
+        self._parser = FrameParser(accept_msgids=(MSG_COMMAND_LONG,))
         self.resent = 0
 
     def remember(self, stamp_ms: int, frame: bytes) -> None:
@@ -99,18 +93,15 @@ class TrafficBroadcaster:
                 continue  # an ICMP error of an earlier send
             if addr != self.traffic_addr:
                 continue
-            try:
-                msgs = self._mav.parse_buffer(data) or []
-            except mavlink.MAVError:
-                msgs = []
-            self._mav.buf, self._mav.buf_index = bytearray(), 0
-            for msg in msgs:
-                if (msg.get_type() == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
-                        and msg.target_system == self.sysid and int(msg.param1) == MSG_GLOBAL_POSITION_INT):
-                    frame = self.history.get(int(msg.param2))
+            for f in self._parser.feed(data):
+                cmd = decode_command_long(f.payload)
+                if (cmd.command == MAV_CMD_REQUEST_MESSAGE and cmd.target_system == self.sysid
+                        and int(cmd.params[0]) == MSG_GLOBAL_POSITION_INT):
+                    frame = self.history.get(int(cmd.params[1]))
                     if frame is not None:
                         self.sock.sendto(frame, self.traffic_addr)
                         self.resent += 1
+            self._parser.reset()  # a datagram is whole; nothing carries over
 
 
 def broadcast_period_usec(rate: float) -> int:
@@ -177,7 +168,7 @@ class TrafficReceiver:
         #: datagrams from another address, or reports with another system id than their socket's
         self.forged = 0
         self.requests = 0
-        self._mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self._encoder = Encoder(1, 1)  # the team's requests go out as its leader's autopilot
 
     def counters(self) -> dict[str, int]:
         """What the receiver saw: datagrams, forged ones dropped, re-requests sent, late reports."""
@@ -212,7 +203,8 @@ class TrafficReceiver:
         """Ask obstacle ``name`` to send its broadcast stamped ``stamp_ms`` again."""
         sysid = self.sysids[name]
         try:
-            self.sock.sendto(_request_frame(self._mav, sysid, stamp_ms), self.address[sysid])
+            self.sock.sendto(encode_request_message(self._encoder, sysid, MSG_GLOBAL_POSITION_INT, stamp_ms),
+                             self.address[sysid])  # fmt: skip
             self.requests += 1
         except OSError as exc:
             log.debug("request of %s's broadcast %d ms not sent: %s", name, stamp_ms, exc)

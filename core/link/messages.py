@@ -55,6 +55,7 @@ SIMULATOR_COMPONENT_ID = _mavlink.MAV_COMP_ID_IMU  # 200, as PX4's simulators se
 
 MSG_HEARTBEAT = 0
 MSG_GLOBAL_POSITION_INT = 33
+MSG_COMMAND_LONG = 76
 MSG_HIL_ACTUATOR_CONTROLS = 93
 MSG_HIL_SENSOR = 107
 MSG_HIL_GPS = 113
@@ -85,11 +86,13 @@ _HIL_STATE_QUATERNION = struct.Struct("<Q4ffffiiihhhHHhhh")
 _HIL_ACTUATOR_CONTROLS = struct.Struct("<QQ16fB")  # time_usec, flags, controls[16], mode
 _HEARTBEAT = struct.Struct("<IBBBBB")
 _GLOBAL_POSITION_INT = struct.Struct("<IiiiihhhH")
+_COMMAND_LONG = struct.Struct("<fffffffHBBB")  # param1..7, command, target_system, target_component, confirmation
 
 #: msgid -> the full-length payload layout of every message here.
 LAYOUTS: dict[int, struct.Struct] = {
     MSG_HEARTBEAT: _HEARTBEAT,
     MSG_GLOBAL_POSITION_INT: _GLOBAL_POSITION_INT,
+    MSG_COMMAND_LONG: _COMMAND_LONG,
     MSG_HIL_ACTUATOR_CONTROLS: _HIL_ACTUATOR_CONTROLS,
     MSG_HIL_SENSOR: _HIL_SENSOR,
     MSG_HIL_GPS: _HIL_GPS,
@@ -672,3 +675,32 @@ def decode_global_position_int(payload: bytes, home: Home) -> tuple[int, np.ndar
     ms, lat, lon, alt, _rel, vx, vy, vz, _hdg = _GLOBAL_POSITION_INT.unpack(payload)
     x, y, z = geodetic_to_ned(lat * 1e-7, lon * 1e-7, alt * 1e-3, home)
     return ms, np.array([x, y, z]), np.array([vx, vy, vz]) * 0.01
+
+
+# -- COMMAND_LONG MAV_CMD_REQUEST_MESSAGE (the team asking an obstacle for a missed broadcast) ----
+
+MAV_CMD_REQUEST_MESSAGE = _mavlink.MAV_CMD_REQUEST_MESSAGE
+
+
+class CommandLong(NamedTuple):
+    """Content of ``COMMAND_LONG``: ``params`` (param1 … param7), the command and its target."""
+
+    params: tuple[float, float, float, float, float, float, float]
+    command: int
+    target_system: int
+    target_component: int
+    confirmation: int
+
+
+def encode_request_message(enc: Encoder, target_system: int, msgid: int, param2: float = 0.0) -> bytes:
+    """``COMMAND_LONG`` ``MAV_CMD_REQUEST_MESSAGE`` asking system ``target_system`` (component 1)
+    for message ``msgid`` (param1), ``param2`` the message-specific argument."""
+    payload = _COMMAND_LONG.pack(float(msgid), float(param2), 0.0, 0.0, 0.0, 0.0, 0.0, MAV_CMD_REQUEST_MESSAGE,
+                                 target_system & 0xFF, 1, 0)  # fmt: skip
+    return enc.frame(MSG_COMMAND_LONG, payload)
+
+
+def decode_command_long(payload: bytes) -> CommandLong:
+    """The :class:`CommandLong` of a (zero-padded) ``COMMAND_LONG`` payload."""
+    v = _COMMAND_LONG.unpack(payload)
+    return CommandLong(tuple(v[:7]), v[7], v[8], v[9], v[10])

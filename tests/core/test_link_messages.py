@@ -44,7 +44,7 @@ u64 = st.integers(0, 2**63)
 
 
 def test_layouts_are_pymavlinks():
-    assert set(messages.LAYOUTS) == {0, 33, 93, 107, 113, 115}
+    assert set(messages.LAYOUTS) == {0, 33, 76, 93, 107, 113, 115}
     for msgid, layout in messages.LAYOUTS.items():
         assert layout.format == mavlink.mavlink_map[msgid].unpacker.format
         assert layout.size == framing.DIALECT[msgid].length
@@ -255,3 +255,21 @@ def test_clamp_int_saturates_and_maps_nan_to_zero():
     ci = messages.clamp_int
     assert (ci(2.5, 0, 10), ci(3.5, 0, 10), ci(-1.0, 0, 10), ci(11.0, 0, 10), ci(math.nan, -5, 5)) == (2, 4, 0, 10, 0)
     assert (ci(math.inf, -5, 5), ci(-math.inf, -5, 5), ci(0.0, 0, 10)) == (5, -5, 0)
+
+
+def test_request_message_command_matches_pymavlink():
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from quadcosim.core.link import framing, messages
+
+    enc = framing.Encoder(1, 1)
+    data = messages.encode_request_message(enc, 4, messages.MSG_GLOBAL_POSITION_INT, 5300)
+    ref = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    msg = ref.parse_buffer(data)[0]
+    assert msg.get_type() == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+    assert (msg.target_system, msg.target_component, msg.param1, msg.param2) == (4, 1, 33.0, 5300.0)
+    theirs = bytes(mavlink.MAVLink_command_long_message(4, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 33.0, 5300.0,
+                                                        0, 0, 0, 0, 0).pack(ref))  # fmt: skip
+    assert data == theirs  # same sequence number (0), same bytes
+    cmd = messages.decode_command_long(framing.FrameParser().feed(data)[0].payload)
+    assert cmd.command == mavlink.MAV_CMD_REQUEST_MESSAGE and cmd.params[:2] == (33.0, 5300.0) and cmd.target_system == 4
