@@ -270,47 +270,48 @@ def _obstacle_sockets(port_offset: int) -> dict[int, socket.socket]:
     return socks
 
 
-def test_traffic_receiver_waits_for_the_report_of_the_time(port_offset, scenarios_dir):
+@pytest.fixture
+def traffic(port_offset, scenarios_dir):
+    """The team's receiver of paper scenario 2 (moving) and the two obstacles' broadcast sockets
+    (sysid 4 and 5, bound where their pilot binds them): ``(port, receiver, sockets)``."""
     from quadcosim.core.schema.scenario import load_scenario
 
     sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
     port = ports.traffic_port(port_offset)
     rx = TrafficReceiver(sc, port, port_offset, HOME)
     tx = _obstacle_sockets(port_offset)
+    yield port, rx, tx
+    for s in tx.values():
+        s.close()
+    rx.close()
+
+
+def test_traffic_receiver_waits_for_the_report_of_the_time(traffic):
+    port, rx, tx = traffic
     enc = {4: framing.Encoder(4, 1), 5: framing.Encoder(5, 1), 9: framing.Encoder(9, 1)}
-    try:
-        for t_ms in (0, 100, 200):
-            for sysid, x in ((4, 30.0), (5, 160.0)):
-                tx[sysid].sendto(encode_global_position_int(enc[sysid], t_ms * 1000, (x + t_ms / 1000, 0.0, -10.0), (0, 0, 0),
-                                                            0.0, HOME), ("127.0.0.1", port))  # fmt: skip
-        tx[4].sendto(b"\xfd garbage", ("127.0.0.1", port))
-        # a report with another system id than its socket's is forged
-        tx[4].sendto(encode_global_position_int(enc[9], 100_000, (0.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME), ("127.0.0.1", port))
-        tracks = rx.tracks_at(196_000, wait=5.0)
-        assert set(tracks) == {"slow_uav", "oncoming_uav"}
-        assert tracks["slow_uav"][0] == pytest.approx(0.1)
-        assert tracks["slow_uav"][1][0] == pytest.approx(30.1, abs=0.012)
-        assert tracks["oncoming_uav"][1][0] == pytest.approx(160.1, abs=0.012)
-        assert rx.forged == 1
-        # a report never sent is asked for, then the run fails naming the obstacle pilot
-        with pytest.raises(TimeoutError, match="is the obstacle pilot flying"):
-            rx.tracks_at(300_000, wait=0.5)
-        assert rx.requests >= 1
-        # real time takes the latest report it has
-        assert rx.tracks_at(300_000, wait=0.0)["slow_uav"][0] == pytest.approx(0.2)
-    finally:
-        for s in tx.values():
-            s.close()
-        rx.close()
+    for t_ms in (0, 100, 200):
+        for sysid, x in ((4, 30.0), (5, 160.0)):
+            tx[sysid].sendto(encode_global_position_int(enc[sysid], t_ms * 1000, (x + t_ms / 1000, 0.0, -10.0), (0, 0, 0),
+                                                        0.0, HOME), ("127.0.0.1", port))  # fmt: skip
+    tx[4].sendto(b"\xfd garbage", ("127.0.0.1", port))
+    # a report with another system id than its socket's is forged
+    tx[4].sendto(encode_global_position_int(enc[9], 100_000, (0.0, 0.0, -10.0), (0, 0, 0), 0.0, HOME), ("127.0.0.1", port))
+    tracks = rx.tracks_at(196_000, wait=5.0)
+    assert set(tracks) == {"slow_uav", "oncoming_uav"}
+    assert tracks["slow_uav"][0] == pytest.approx(0.1)
+    assert tracks["slow_uav"][1][0] == pytest.approx(30.1, abs=0.012)
+    assert tracks["oncoming_uav"][1][0] == pytest.approx(160.1, abs=0.012)
+    assert rx.forged == 1
+    # a report never sent is asked for, then the run fails naming the obstacle pilot
+    with pytest.raises(TimeoutError, match="is the obstacle pilot flying"):
+        rx.tracks_at(300_000, wait=0.5)
+    assert rx.requests >= 1
+    # real time takes the latest report it has
+    assert rx.tracks_at(300_000, wait=0.0)["slow_uav"][0] == pytest.approx(0.2)
 
 
-def test_forged_reports_from_another_socket_are_dropped(port_offset, scenarios_dir):
-    from quadcosim.core.schema.scenario import load_scenario
-
-    sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
-    port = ports.traffic_port(port_offset)
-    rx = TrafficReceiver(sc, port, port_offset, HOME)
-    tx = _obstacle_sockets(port_offset)
+def test_forged_reports_from_another_socket_are_dropped(traffic):
+    port, rx, tx = traffic
     spoofer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # any other local process
     enc = {4: framing.Encoder(4, 1), 5: framing.Encoder(5, 1)}
     far = framing.Encoder(4, 1)
@@ -326,19 +327,12 @@ def test_forged_reports_from_another_socket_are_dropped(port_offset, scenarios_d
         assert rx.forged == 200 and rx.counters()["forged"] == 200
     finally:
         spoofer.close()
-        for s in tx.values():
-            s.close()
-        rx.close()
 
 
-def test_a_lost_broadcast_is_asked_for_and_sent_again(port_offset, scenarios_dir):
+def test_a_lost_broadcast_is_asked_for_and_sent_again(traffic):
     from quadcosim.controller.autopilot.traffic import TrafficBroadcaster
-    from quadcosim.core.schema.scenario import load_scenario
 
-    sc = load_scenario(scenarios_dir / "paper_scenario2_moving.toml")
-    port = ports.traffic_port(port_offset)
-    rx = TrafficReceiver(sc, port, port_offset, HOME)
-    tx = _obstacle_sockets(port_offset)
+    port, rx, tx = traffic
     pilots = {sysid: TrafficBroadcaster(s, ("127.0.0.1", port), sysid) for sysid, s in tx.items()}
     enc = {4: framing.Encoder(4, 1), 5: framing.Encoder(5, 1)}
     stop = threading.Event()
@@ -362,9 +356,6 @@ def test_a_lost_broadcast_is_asked_for_and_sent_again(port_offset, scenarios_dir
         stop.set()
         if server.is_alive():
             server.join(2.0)
-        for s in tx.values():
-            s.close()
-        rx.close()
 
 
 def test_control_log_columns_and_decimation(tmp_path):
