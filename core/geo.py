@@ -33,6 +33,15 @@ ISA_EXPONENT = 9.80665 * 0.0289644 / (8.3144598 * ISA_LAPSE)
 ISA_RHO0 = 1.225
 
 
+#: Where a home may be, [deg] and [m] AMSL: the flat-earth conversion is singular at the poles,
+#: and the ISA troposphere model ends at 11 km. The scenario schema's ``[home]`` table uses these.
+LAT_RANGE = (-89.0, 89.0)
+LON_RANGE = (-180.0, 180.0)
+ALT_RANGE = (-500.0, 9000.0)
+#: The default home (DESIGN.md): lat [deg], lon [deg], alt [m] AMSL.
+DEFAULT_LAT, DEFAULT_LON, DEFAULT_ALT = 47.397742, 8.545594, 488.0
+
+
 @dataclass(frozen=True, slots=True)
 class Home:
     """The geodetic origin of the NED frame.
@@ -45,18 +54,15 @@ class Home:
         Altitude above mean sea level [m].
     """
 
-    lat: float = 47.397742
-    lon: float = 8.545594
-    alt: float = 488.0
+    lat: float = DEFAULT_LAT
+    lon: float = DEFAULT_LON
+    alt: float = DEFAULT_ALT
 
     def __post_init__(self) -> None:
-        for name in ("lat", "lon", "alt"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"home.{name} must be finite, got {getattr(self, name)!r}")
-        if not -89.0 <= self.lat <= 89.0:
-            raise ValueError(f"home.lat must be within ±89° (flat earth is singular at the poles), got {self.lat}")
-        if not -180.0 <= self.lon <= 180.0:
-            raise ValueError(f"home.lon must be within ±180°, got {self.lon}")
+        for name, (lo, hi) in (("lat", LAT_RANGE), ("lon", LON_RANGE), ("alt", ALT_RANGE)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"home.{name} = {value!r} is outside [{lo:g}, {hi:g}]")
 
     @property
     def metres_per_rad(self) -> tuple[float, float]:

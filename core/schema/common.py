@@ -332,9 +332,10 @@ def seed_key(doc: str = "Seed of every random generator of the run") -> Any:
 class Home(SchemaModel):
     """Geodetic origin of the NED frame (flat-earth conversion about it, :mod:`quadcosim.core.geo`)."""
 
-    lat: Number = number(47.397742, "Latitude, WGS-84 (the flat earth is singular at the poles)", "deg", ge=-89.0, le=89.0)
-    lon: Number = number(8.545594, "Longitude, WGS-84", "deg", ge=-180.0, le=180.0)
-    alt: Number = number(488.0, "Altitude above mean sea level", "m", ge=-500.0, le=9000.0)
+    lat: Number = number(geo.DEFAULT_LAT, "Latitude, WGS-84 (the flat earth is singular at the poles)", "deg",
+                         ge=geo.LAT_RANGE[0], le=geo.LAT_RANGE[1])  # fmt: skip
+    lon: Number = number(geo.DEFAULT_LON, "Longitude, WGS-84", "deg", ge=geo.LON_RANGE[0], le=geo.LON_RANGE[1])
+    alt: Number = number(geo.DEFAULT_ALT, "Altitude above mean sea level", "m", ge=geo.ALT_RANGE[0], le=geo.ALT_RANGE[1])
 
     @property
     def metres_per_rad(self) -> tuple[float, float]:
