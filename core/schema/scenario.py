@@ -28,11 +28,9 @@ from pydantic import AfterValidator, BeforeValidator, ValidationError, Validatio
 
 from quadcosim.core.schema import estimate
 from quadcosim.core.schema.common import (
-    DISTURBANCE_KINDS,
     MAX_DISTANCE,
     MAX_EXTENT,
     MAX_TIME,
-    MODES,
     NAME_ALLOWED,
     DisturbanceEvent,
     Home,
