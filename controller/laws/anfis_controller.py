@@ -27,7 +27,7 @@ from quadcosim.controller.laws.anfis import AnfisModel
 from quadcosim.controller.laws.fis_io import FisFile, load_json
 from quadcosim.controller.laws.kinematics import euler_rates
 from quadcosim.controller.laws.params import NominalParams
-from quadcosim.controller.laws.types import AttitudeLaw, AttitudeReference, VehicleState
+from quadcosim.controller.laws.types import AttitudeLaw, AttitudeReference, VehicleState, law_unless_overridden
 
 log = logging.getLogger(__name__)
 
@@ -210,10 +210,8 @@ class AnfisAttitudeController:
         return self.law(phi, theta, psi, p, q, r, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d)
 
     def float_law(self) -> AttitudeLaw | None:
-        """:meth:`law`, which gives what :meth:`__call__` gives for finite inputs (the cascade's
-        fast path; see ``FloatAttitudeController``), or None for a subclass that overrides
-        ``__call__`` (it may override this method too to keep the fast path)."""
-        return self.law if type(self).__call__ is AnfisAttitudeController.__call__ else None
+        """:meth:`law` for the cascade's fast path (see :func:`~.types.law_unless_overridden`)."""
+        return law_unless_overridden(self, AnfisAttitudeController)
 
     def law(
         self,

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from quadcosim.controller.laws.backstepping import ReducedModel, shape_problem, wrap_angle
 from quadcosim.controller.laws.kinematics import euler_rates
 from quadcosim.controller.laws.params import NominalParams
-from quadcosim.controller.laws.types import AttitudeLaw, AttitudeReference, VehicleState
+from quadcosim.controller.laws.types import AttitudeLaw, AttitudeReference, VehicleState, law_unless_overridden
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,10 +145,8 @@ class BacksteppingAttitude:
         return self.law(phi, theta, psi, p, q, r, phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d)
 
     def float_law(self) -> AttitudeLaw | None:
-        """:meth:`law`, which gives what :meth:`__call__` gives for finite inputs (the cascade's
-        fast path; see ``FloatAttitudeController``), or None for a subclass that overrides
-        ``__call__`` (it may override this method too to keep the fast path)."""
-        return self.law if type(self).__call__ is BacksteppingAttitude.__call__ else None
+        """:meth:`law` for the cascade's fast path (see :func:`~.types.law_unless_overridden`)."""
+        return law_unless_overridden(self, BacksteppingAttitude)
 
     def law(
         self,

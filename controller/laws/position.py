@@ -38,7 +38,7 @@ import numpy as np
 
 from quadcosim.controller.laws.backstepping import AxisGains, shape_problem
 from quadcosim.controller.laws.params import NominalParams
-from quadcosim.controller.laws.types import AttitudeReference, PositionReference, VehicleState
+from quadcosim.controller.laws.types import AttitudeReference, PositionReference, VehicleState, law_unless_overridden
 
 
 def _xy_gains() -> AxisGains:
@@ -209,13 +209,12 @@ class PositionController:
         return u1, AttitudeReference(np.array((phi_d, theta_d, psi_d)), np.array((0.0, 0.0, dpsi_d)))
 
     def float_law(self) -> Callable[..., tuple[float, float, float]] | None:
-        """:meth:`law`, for the cascade's fast path, or None for a subclass that overrides
-        ``__call__`` (it may override this method too to keep the fast path).
+        """:meth:`law` for the cascade's fast path (see :func:`~.types.law_unless_overridden`).
 
         For finite inputs and dt > 0 the law gives what :meth:`__call__` gives: U1 and the
         (φ_d, θ_d) of an attitude reference whose ψ is ψ_d and whose rates are (0, 0, ψ̇_d).
         """
-        return self.law if type(self).__call__ is PositionController.__call__ else None
+        return law_unless_overridden(self, PositionController)
 
     def law(
         self,

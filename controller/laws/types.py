@@ -16,6 +16,7 @@ outer loops are interchangeable and testable with one conformance test.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -185,3 +186,10 @@ class FloatAttitudeController(AttitudeController, Protocol):
     def float_law(self) -> AttitudeLaw | None:
         """The law on plain floats equal to ``__call__``, or None (then ``__call__`` is used)."""
         ...
+
+
+def law_unless_overridden(loop: object, base: type) -> Callable[..., tuple[float, float, float]] | None:
+    """``loop.law`` when ``loop``'s class keeps ``base.__call__`` (so the law gives, for finite
+    inputs, what ``__call__`` gives), else None: a subclass that overrides ``__call__`` is flown
+    through it (it may override ``float_law`` too to keep the fast path)."""
+    return loop.law if type(loop).__call__ is base.__call__ else None
