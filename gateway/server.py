@@ -169,6 +169,8 @@ class _Server:
         self.poller = waiting.make_poller()
         self.fds: dict[int, tuple[str, _Link | None]] = {}
         self._clients: dict[int, _Link] = {}  # the "client" entries of fds, by descriptor
+        #: the links holding connections behind their attached one (looked at every loop, so not all links)
+        self._holding: set[_Link] = set()
         self.started = time.monotonic()
         self.control = RealTimeControl(config.speed)
         self.on_control = on_control
@@ -234,6 +236,7 @@ class _Server:
             else:
                 link.held.append((sock, addr))
                 link.held_connections += 1
+                self._holding.add(link)
             return
         self._attach(link, sock, addr)
 
@@ -252,10 +255,12 @@ class _Server:
                 sock.close()
                 continue
             self._attach(link, sock, addr)
+        if not link.held:
+            self._holding.discard(link)
 
     def _drop_silent(self, now: float) -> None:
         """Drop an attached autopilot that has stayed silent while another connection waits."""
-        for link in self.links:
+        for link in list(self._holding):
             if link.held and link.client is not None and not link.client_answered() \
                     and now - link.client_since > _SILENT_AFTER:
                 link.silent_dropped += 1
@@ -593,6 +598,7 @@ class _Server:
         ``_CLOSE_DRAIN`` seconds), then close.
         """
         draining: dict[int, socket.socket] = {}
+        self._holding.clear()
         for link in self.links:
             for held, _addr in link.held:
                 held.close()
