@@ -314,7 +314,7 @@ def team_wait(fmu, steps: int, telemetry: bool, compute_us: float) -> tuple[floa
     [µs] and the gateway process's CPU time (user + system) per team step [µs]."""
     import tempfile
 
-    from quadcosim.run.runner import gateway_configs
+    from quadcosim.flight.runner import gateway_configs
     from quadcosim.core.schema.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper_scenario1.toml")

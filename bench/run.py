@@ -52,7 +52,7 @@ def _team_scenario(n: int, duration: float):
 
 
 def _fly(sc, out: Path, **kwargs) -> dict:
-    from quadcosim.run.runner import run_scenario
+    from quadcosim.flight.runner import run_scenario
 
     t0 = time.monotonic()
     r = run_scenario(sc, out, progress=False, write_results=False, **kwargs)

@@ -1,26 +1,30 @@
-"""CSV files whose rows are kept binary while a run flies and turned into text when it ends.
+"""Telemetry rows kept binary while a run flies, and turned into a table file when it ends.
 
-Writing a row of floats as text costs about 0.4 µs per number (``repr``, the shortest text
-that reads back to the same float), which is a large share of a lockstep step: a plant row
-of 31 numbers costs more than the plant step itself. A :class:`RowSpool` therefore appends
-each row's float64 values to a binary *spool* file next to the CSV (``<name>.csv.spool``, in
-blocks of ``block_rows``) and writes the CSV only in :meth:`RowSpool.close`, after the flight.
-The CSV's bytes are the same as if every row had been formatted at once.
+Writing a row of floats as text costs about 0.4 µs per number, which is a large share of a
+lockstep step (a plant row of 31 numbers costs more than the plant step itself), and even a
+columnar writer wants whole blocks. A :class:`RowSpool` therefore appends each row's float64
+values to a binary *spool* file and writes the table only in :meth:`RowSpool.close`, after the
+flight, in the format the target's suffix names: ``.parquet`` (see
+:mod:`quadcosim.core.telemetry_table`), ``.csv``, or ``.spool`` (the spool itself is the
+output, e.g. for the results merge, which reads spools directly). The spool of ``data.parquet``
+is ``data.parquet.spool``.
 
 A process killed before it closes leaves its spool behind; :func:`recover` turns it into the
-CSV later (the results merge does so). What the spool has accepted is on disk within
+table later (the results merge does so). What the spool has accepted is on disk within
 :data:`FLUSH_PERIOD` of wall time (or one block, whichever comes first), so a killed writer
 loses at most that.
 
-Spool layout: one line of JSON (``header``: the CSV's header line, ``width``: numbers per row,
-``labels``: for a column that holds text, its values, stored as their index), then rows of
-``width`` little-endian float64.
+Spool layout: one line of JSON (``header``: the column names joined by commas, ``width``:
+numbers per row, ``labels``: for a column that holds text, its values, stored as their index),
+then rows of ``width`` little-endian float64. :func:`open_spool` reads it block by block, so
+its size never has to fit in memory.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import sys
 import time
@@ -42,21 +46,22 @@ FLUSH_PERIOD = 0.5
 _CLOCK_EVERY = 64
 
 
-def spool_path(csv_path: str | Path) -> Path:
-    """Where the spool of ``csv_path`` lives."""
-    p = Path(csv_path)
-    return p.with_name(p.name + SUFFIX)
+def spool_path(target: str | Path) -> Path:
+    """Where the spool of the table file ``target`` lives (a ``.spool`` target is its own spool)."""
+    p = Path(target)
+    return p if p.suffix == SUFFIX else p.with_name(p.name + SUFFIX)
 
 
 class RowSpool:
-    """One CSV file written through a binary spool.
+    """One telemetry table written through a binary spool.
 
     Parameters
     ----------
-    csv_path : path-like
-        The CSV file written at :meth:`close` (its folder is created).
+    target : path-like
+        The table written at :meth:`close` (its folder is created): ``.parquet``, ``.csv``, or
+        ``.spool`` to keep the spool itself.
     columns : sequence of str
-        The header's names; every row has one value per column.
+        The columns' names; every row has one value per column.
     labels : mapping column index -> sequence of str, optional
         Columns holding text: the row gives the index of its text in this list (as a number),
         see :meth:`label_index`.
@@ -67,12 +72,14 @@ class RowSpool:
     and :meth:`add_array` (a float64 array); a row is complete when ``width`` numbers are in.
     """
 
-    def __init__(self, csv_path: str | Path, columns: Sequence[str], labels: Mapping[int, Sequence[str]] | None = None,
+    def __init__(self, target: str | Path, columns: Sequence[str], labels: Mapping[int, Sequence[str]] | None = None,
                  block_rows: int = 512) -> None:  # fmt: skip
         if block_rows < 1:
             raise ValueError(f"block_rows must be >= 1, got {block_rows!r}")
-        self.csv_path = Path(csv_path)
-        self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+        if Path(target).suffix not in FORMATS:
+            raise ValueError(f"{target}: a telemetry file ends in one of {sorted(FORMATS)}")
+        self.target = Path(target)
+        self.target.parent.mkdir(parents=True, exist_ok=True)
         self.columns = tuple(columns)
         self.width = len(self.columns)
         self.labels: dict[int, list[str]] = {int(k): list(v) for k, v in (labels or {}).items()}
@@ -82,7 +89,7 @@ class RowSpool:
         self._index = {k: {text: float(i) for i, text in enumerate(v)} for k, v in self.labels.items()}
         self._buf = array("d")
         self._block_len = block_rows * self.width
-        self._spool_path = spool_path(self.csv_path)
+        self._spool_path = spool_path(self.target)
         self._spool: BinaryIO | None = open(self._spool_path, "wb")  # noqa: SIM115 (closed in close())
         head = {"header": ",".join(self.columns), "width": self.width, "labels": {str(k): v for k, v in self.labels.items()}}
         self._spool.write(json.dumps(head).encode("utf-8") + b"\n")
@@ -110,7 +117,7 @@ class RowSpool:
         try:
             return self._index[column][text]
         except KeyError:
-            raise ValueError(f"{self.csv_path}: column {self.columns[column]!r} takes {self.labels.get(column)}, not {text!r}") from None
+            raise ValueError(f"{self.target}: column {self.columns[column]!r} takes {self.labels.get(column)}, not {text!r}") from None
 
     def add(self, values: Sequence[float]) -> None:
         """Add numbers (floats) to the row being built; a full block goes to the spool."""
@@ -151,57 +158,101 @@ class RowSpool:
         self._flush_at = time.monotonic() + FLUSH_PERIOD
 
     def close(self) -> None:
-        """Write the CSV from the spool and remove the spool (idempotent)."""
+        """Write the table from the spool and remove the spool (a ``.spool`` target keeps it); idempotent."""
         if self._spool is None:
             return
         self.write_block()
         self._spool.close()
         self._spool = None
         self._buf = array("d")
-        recover(self.csv_path)
+        if self.target != self._spool_path:
+            recover(self.target)
 
     @property
     def closed(self) -> bool:
         return self._spool is None
 
 
-def _read_spool(path: Path) -> tuple[str, np.ndarray, dict[int, list[str]]]:
-    raw = path.read_bytes()
-    end = raw.find(b"\n")
-    if end < 0:
-        raise ValueError(f"{path}: no header line")
-    head = json.loads(raw[:end].decode("utf-8"))
-    width = int(head["width"])
-    body = raw[end + 1 :]
-    rows = len(body) // (8 * width)
-    if len(body) % (8 * width):
-        log.warning("%s: dropped a partial row at the end (the writer stopped mid-write)", path)
-    values = np.frombuffer(body[: rows * 8 * width], dtype="<f8").reshape(rows, width)
-    labels = {int(k): list(v) for k, v in head.get("labels", {}).items()}
-    return head["header"], values, labels
+class Spool:
+    """A spool file opened for reading: its ``columns``, ``labels`` and ``rows``, read
+    block by block with :meth:`blocks`."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        with self.path.open("rb") as f:
+            line = f.readline()
+        if not line.endswith(b"\n"):
+            raise ValueError(f"{self.path}: no header line (the writer stopped before its first write)")
+        head = json.loads(line.decode("utf-8"))
+        self.columns: tuple[str, ...] = tuple(head["header"].split(","))
+        self.width = int(head["width"])
+        if self.width != len(self.columns):
+            raise ValueError(f"{self.path}: header names {len(self.columns)} columns but rows have {self.width}")
+        self.labels: dict[int, list[str]] = {int(k): list(v) for k, v in head.get("labels", {}).items()}
+        self._offset = len(line)
+        body = self.path.stat().st_size - self._offset
+        self.rows = body // (8 * self.width)
+        if body % (8 * self.width):
+            log.warning("%s: dropped a partial row at the end (the writer stopped mid-write)", self.path)
+
+    def blocks(self, rows: int = 65536):
+        """Yield the rows as float64 arrays of at most ``rows`` × ``width``."""
+        with self.path.open("rb") as f:
+            f.seek(self._offset)
+            left = self.rows
+            while left > 0:
+                n = min(rows, left)
+                block = np.fromfile(f, dtype="<f8", count=n * self.width)
+                if len(block) < n * self.width:  # the file shrank under us
+                    block = block[: len(block) - len(block) % self.width]
+                    left = 0
+                yield block.reshape(-1, self.width).astype(np.float64, copy=False)
+                left -= n
 
 
-def recover(csv_path: str | Path) -> bool:
-    """Turn the spool of ``csv_path`` into the CSV and remove it; False when there is none.
+def open_spool(path: str | Path) -> Spool:
+    """Open a spool file for reading (see :class:`Spool`)."""
+    return Spool(path)
 
-    Numbers are written with ``repr``; text columns with their label.
-    """
-    csv_path = Path(csv_path)
-    sp = spool_path(csv_path)
-    if not sp.exists():
-        return False
-    header, values, labels = _read_spool(sp)
-    width = values.shape[1] if values.ndim == 2 else len(header.split(","))
-    fmt = ",".join("%s" if k in labels else "%r" for k in range(width)) + "\n"
-    tmp = csv_path.with_name(csv_path.name + f".tmp{os.getpid()}")
+
+def _write_csv(sp: Spool, target: Path) -> None:
+    fmt = ",".join("%s" if k in sp.labels else "%r" for k in range(sp.width)) + "\n"
+    tmp = target.with_name(target.name + ".tmp")
     with open(tmp, "w", encoding="utf-8", buffering=1 << 16) as f:
-        f.write(header + "\n")
-        for start in range(0, len(values), _FORMAT_CHUNK):
-            chunk = values[start : start + _FORMAT_CHUNK].tolist()
-            for k, names in labels.items():
+        f.write(",".join(sp.columns) + "\n")
+        for block in sp.blocks(_FORMAT_CHUNK):
+            chunk = block.tolist()
+            for k, names in sp.labels.items():
                 for row in chunk:
-                    row[k] = names[int(row[k])]
+                    row[k] = names[int(row[k])] if math.isfinite(row[k]) else ""
             f.write((fmt * len(chunk)) % tuple(v for row in chunk for v in row))
-    os.replace(tmp, csv_path)
-    sp.unlink()
+    os.replace(tmp, target)
+
+
+def _write_parquet(sp: Spool, target: Path) -> None:
+    from quadcosim.core.telemetry_table import ROW_GROUP, TableWriter
+
+    with TableWriter(target, sp.columns, sp.labels) as w:
+        for block in sp.blocks(ROW_GROUP):
+            w.write(block)
+
+
+#: table formats a spool becomes, by the target's suffix (``.spool``: it stays a spool)
+FORMATS = {".parquet": _write_parquet, ".csv": _write_csv, SUFFIX: None}
+
+
+def recover(target: str | Path) -> bool:
+    """Turn the spool of ``target`` into the table (format by suffix) and remove the spool;
+    False when there is none.
+
+    In a CSV, numbers are written with ``repr`` (the shortest text that reads back to the same
+    float) and text columns with their label.
+    """
+    target = Path(target)
+    sp_path = spool_path(target)
+    write = FORMATS.get(target.suffix)
+    if write is None or not sp_path.exists():
+        return False
+    write(open_spool(sp_path), target)
+    sp_path.unlink()
     return True

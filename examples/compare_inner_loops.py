@@ -13,7 +13,7 @@ from pathlib import Path
 
 import quadcosim.scenarios
 from quadcosim.core.schema.scenario import load_scenario, replace_in
-from quadcosim.run.runner import run_scenario
+from quadcosim.flight.runner import run_scenario
 
 INNER_LOOPS = ("anfis", "backstepping")
 SCENARIO = Path(quadcosim.scenarios.__file__).with_name("paper_scenario1.toml")

@@ -23,7 +23,7 @@ from mavsdk.plugins.telemetry import Telemetry
 import quadcosim.scenarios
 from quadcosim.core.ports import free_offset
 from quadcosim.core.schema.scenario import load_scenario, replace_in
-from quadcosim.run.runner import RunResult, run_scenario
+from quadcosim.flight.runner import RunResult, run_scenario
 
 SCENARIO = Path(quadcosim.scenarios.__file__).with_name("paper_scenario1.toml")
 OFFBOARD_PORT = 14540  #: MAVSDK's port for vehicle 0 (the leader), before the port offset

@@ -69,7 +69,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--altitude", type=float, metavar="M",
                         help="vehicles not in --config start hovering this high above home [m] (default: on the ground)")
     parser.add_argument("--output", type=Path, metavar="DIR",
-                        help="write telemetry/<sysid>_<name>.csv and mavlink/<sysid>_<name>.tlog under DIR")
+                        help="write telemetry/<sysid>_<name>.parquet and mavlink/<sysid>_<name>.tlog under DIR")
     parser.add_argument("--ready-file", type=Path, metavar="FILE", help="write the ready info here as JSON")
     parser.add_argument("--summary-file", type=Path, metavar="FILE", help="write the exit summary here as JSON")
     parser.add_argument("--fmu", type=Path, metavar="FILE", help="Quadrotor.fmu (default: build it if needed)")
@@ -114,7 +114,7 @@ def config_from_args(args: argparse.Namespace) -> GatewayConfig:
 
 def _with_outputs(v: VehicleConfig, out: Path) -> VehicleConfig:
     stem = f"{v.sysid}_{v.name}"
-    return replace(v, telemetry=out / "telemetry" / f"{stem}.csv", tlog=out / "mavlink" / f"{stem}.tlog")
+    return replace(v, telemetry=out / "telemetry" / f"{stem}.parquet", tlog=out / "mavlink" / f"{stem}.tlog")
 
 
 def run_gateway(config: GatewayConfig | str | Path, print_ready: bool = False, stop: threading.Event | None = None,

@@ -1,7 +1,7 @@
 """One simulated vehicle, without sockets: the plant, its sensors, and the simulator side of HIL.
 
 :class:`VehicleSim` holds the plant FMU and everything stepped with it (sensor models, wind,
-disturbance events, telemetry CSV, tlog) and speaks the link in bytes: :meth:`sensor_frames`
+disturbance events, telemetry rows, tlog) and speaks the link in bytes: :meth:`sensor_frames`
 gives the frames to send for the current time, :meth:`receive` takes the autopilot's bytes.
 The loops that drive it over TCP (lockstep and real time) are in :mod:`.server`.
 
@@ -53,10 +53,10 @@ from .wire import FrameEncoder
 
 log = logging.getLogger(__name__)
 
-#: Columns of the plant telemetry CSV: time [s], every FMU output (SI), applied rotor commands [rad/s].
+#: Columns of the plant telemetry rows: time [s], every FMU output (SI), applied rotor commands [rad/s].
 TELEMETRY_COLUMNS = ("t",) + OUTPUT_NAMES + ("omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4")
 
-#: Telemetry rows held in memory before they go to the binary spool (the CSV text is written at
+#: Telemetry rows held in memory before they go to the binary spool (the table is written at
 #: close, see :mod:`quadcosim.core.spool`: formatting a float costs more than a plant step).
 TELEMETRY_BATCH = 512
 
@@ -154,6 +154,7 @@ class VehicleSim:
         self._hb_schedule = max(1, int(round(1e6 / config.heartbeat_rate)))
         self._hb_last = -1
         self._state_every = config.state_every
+        self._odometry = config.odometry
         self.counters: dict[str, int] = dict(
             steps=0, sensor_frames=0, resends=0, frames_sent=0, bytes_in=0, bytes_after_end=0, actuator_received=0,
             actuator_accepted=0, stale_answers=0, future_answers=0, duplicate_answers=0,
@@ -176,7 +177,8 @@ class VehicleSim:
     # -- outgoing ------------------------------------------------------------------------------
 
     def sensor_frames(self) -> bytes:
-        """Frames for the current time: HIL_SENSOR, HIL_STATE_QUATERNION, and HIL_GPS / HEARTBEAT when due.
+        """Frames for the current time: HIL_SENSOR, (ODOMETRY if configured,) HIL_STATE_QUATERNION, and
+        HIL_GPS / HEARTBEAT when due.
 
         Returns them concatenated (one ``send``); each is also written to the tlog.
         """
@@ -189,7 +191,8 @@ class VehicleSim:
         values, fields = sensors.sensor_values(t_us, out, wind)
         sensor = encode_hil_sensor_values(self.encoder, t_us, values, fields)  # the models' values as they go
         if k % self._state_every == 0:
-            frames = [sensor, wire.state(t_us, out)]
+            # ODOMETRY before the state message, which closes the frame set on the autopilot's side
+            frames = [sensor, wire.odometry(t_us, out), wire.state(t_us, out)] if self._odometry else [sensor, wire.state(t_us, out)]
         else:
             frames = [sensor]
         gps = sensors.gps(t_us, out)

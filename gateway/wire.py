@@ -3,7 +3,7 @@
 The framing and the message packers are the kernel's (:mod:`quadcosim.core.link.framing`,
 :mod:`quadcosim.core.link.messages`), shared with the autopilot side; what is the gateway's
 own is the mapping from the FMU's output list (SI, :data:`quadcosim.gateway.plant.OUTPUT_NAMES`)
-to ``HIL_STATE_QUATERNION`` fields. (``HIL_SENSOR`` needs none: the sensor models give its 13
+to ``HIL_STATE_QUATERNION`` and ``ODOMETRY`` fields. (``HIL_SENSOR`` needs none: the sensor models give its 13
 values in the message's order, for :func:`quadcosim.core.link.messages.encode_hil_sensor_values`.)
 """
 
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from quadcosim.core.geo import FlatEarth, Home
 from quadcosim.core.link.framing import Encoder
-from quadcosim.core.link.messages import encode_hil_state_fields
+from quadcosim.core.link.messages import encode_hil_state_fields, encode_odometry_fields
 
 from .plant import OUTPUT_INDEX
 
@@ -25,7 +25,7 @@ if tuple(sorted(_I, key=_I.get))[:19] != _OUT_HEAD:
 
 
 class FrameEncoder:
-    """Encodes one vehicle's ``HIL_STATE_QUATERNION`` frames from the plant's outputs.
+    """Encodes one vehicle's ``HIL_STATE_QUATERNION`` and ``ODOMETRY`` frames from the plant's outputs.
 
     Parameters
     ----------
@@ -49,3 +49,8 @@ class FrameEncoder:
         return encode_hil_state_fields(
             self.enc, self.geo, time_usec, qw, qx, qy, qz, p, q, r, x, y, z, vn, ve, vd, 0.0, 0.0, ax, ay, az
         )
+
+    def odometry(self, time_usec: int, out: Sequence[float]) -> bytes:
+        """``ODOMETRY`` (the exact state in float32) from the plant's output list (SI)."""
+        x, y, z, vn, ve, vd, _phi, _theta, _psi, p, q, r, qw, qx, qy, qz = out[:16]
+        return encode_odometry_fields(self.enc, time_usec, x, y, z, qw, qx, qy, qz, vn, ve, vd, p, q, r)

@@ -17,10 +17,11 @@ from collections.abc import Sequence
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "fmu": ("quadcosim.fmu.cli", "build, inspect and check the Quadrotor.fmu plant"),
     "gateway": ("quadcosim.gateway.cli", "run simulated vehicles (MAVLink HIL simulator side)"),
-    "run": ("quadcosim.run.cli", "fly a scenario end to end and write its results folder"),
+    "run": ("quadcosim.flight.cli", "fly a scenario end to end and write its results folder"),
     "validate": ("quadcosim.validate_cli", "check a scenario file without flying"),
     "schema": ("quadcosim.schema_cli", "write the JSON Schema of a scenario file (for editors) or the README's key tables"),
     "report": ("quadcosim.results.cli", "re-draw or compare finished runs"),
+    "export": ("quadcosim.results.export", "write a run's telemetry as CSV or another format"),
     "train-anfis": ("quadcosim.training.cli", "train the ANFIS attitude controller"),
 }
 

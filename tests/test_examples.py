@@ -84,6 +84,28 @@ def test_compare_inner_loops(tmp_path):
     assert roll["anfis"] != roll["backstepping"]  # two different laws
 
 
+def test_analyse_with_the_api(tmp_path):
+    got = load("analyse_with_the_api").run(duration=3.0, out=tmp_path)
+    hybrid, baseline = got["runs"]
+    assert hybrid.status == baseline.status == "done"
+    assert hybrid.scenario.controller == "anfis" and baseline.scenario.controller == "backstepping"
+    leader = hybrid.telemetry("leader")
+    assert leader.index.name == "t" and leader.index[-1] == pytest.approx(3.0)
+    assert leader.attrs["units"]["z"] == "m" and leader.attrs["units"]["U4"] == "N.m"
+    assert hybrid.figures == []  # asked for none
+    table = got["comparison"]
+    assert list(table.columns) == ["anfis", "backstepping", "difference", "ratio"]
+    row = "vehicles.leader.control_effort.U3"
+    assert table.loc[row, "difference"] == pytest.approx(table.loc[row, "backstepping"] - table.loc[row, "anfis"])
+    for name, worst in got["worst_altitude_error_m"].items():
+        assert 0.0 <= worst < 0.05, name  # level flight at 10 m
+    assert got["peak_pitch_control_N"]["anfis"] != got["peak_pitch_control_N"]["backstepping"]
+    csv = {p.name: p for p in got["exported"]}
+    assert sorted(csv) == ["1_leader.csv", "2_follower1.csv", "3_follower2.csv"]
+    header = csv["1_leader.csv"].read_text().splitlines()[0].split(",")
+    assert header == ["t", *leader.columns]
+
+
 def test_drive_with_mavsdk(tmp_path):
     read = load("drive_with_mavsdk").run(duration=8.0, speed=2.0, out=tmp_path)
     assert read["status"] == "done" and Path(read["folder"]).parent == tmp_path

@@ -1,6 +1,6 @@
-"""The controller's side of a vehicle's telemetry: one CSV row per control step it answered.
+"""The controller's side of a vehicle's telemetry: one row per control step it answered.
 
-Columns (as :mod:`quadcosim.results.layout` merges them with the gateway's plant CSV)::
+Columns (as :mod:`quadcosim.results.telemetry` merges them with the gateway's plant rows)::
 
     t                                  simulation time of the answered sensor frame [s]
     x_ref y_ref z_ref                  position reference the outer loop tracked, NED [m]
@@ -14,9 +14,9 @@ flew on, before ``mode``: ``x_est y_est z_est`` [m NED], ``vx_est vy_est vz_est`
 ``phi_est theta_est psi_est`` [rad] (:data:`ESTIMATE_COLUMNS`).
 
 ``t`` is written as ``time_usec / 1e6`` of the sensor frame, which is the time key the merge
-joins on. Numbers are written with ``repr`` (shortest round-trip text), so two identical runs
-give identical files. While the run flies the rows are spooled binary (:mod:`quadcosim.core.spool`);
-the CSV is written when the log closes.
+joins on. The rows are spooled binary (:mod:`quadcosim.core.spool`); the file's suffix says
+what the log becomes when it closes (``.spool``: it stays the spool the results merge reads;
+``.parquet`` or ``.csv``: that table).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def _floats(values) -> list[float]:
 
 
 class ControlLog:
-    """Writes one vehicle's control CSV.
+    """Writes one vehicle's control rows.
 
     Rows are held as numbers in a :class:`~quadcosim.core.spool.RowSpool` while the run flies and
     become text at :meth:`close`, so the formatting costs nothing on the lockstep's path.
@@ -58,7 +58,7 @@ class ControlLog:
     path : path-like
         The file (its folder is created).
     every : int
-        Write every ``every``-th step only (the scenario's ``results.decimation``; the plant CSV
+        Write every ``every``-th step only (the scenario's ``results.decimation``; the plant rows
         uses the same, so rows match). Steps are counted from ``time_usec / dt_usec``.
     dt : float
         Control step [s], to count steps from time stamps.
@@ -121,7 +121,7 @@ class ControlLog:
             spool.add((time_usec / 1e6, x_ref, y_ref, z_ref, *values, m))
 
     def close(self) -> None:
-        """Write the CSV, then release the spool (idempotent)."""
+        """Write the table (a ``.spool`` path keeps the spool for the results merge), then release it (idempotent)."""
         if self._spool is not None:
             self._rows_at_close = self._spool.rows
             self._spool.close()

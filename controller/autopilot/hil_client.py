@@ -7,17 +7,20 @@ simulator interface (DESIGN.md, "MAVLink"):
 - it reads without blocking into :class:`quadcosim.core.link.framing.FrameParser`, which drops garbage
   (counted) and resynchronises;
 - it exposes the latest decoded state as a :class:`~quadcosim.controller.laws.types.VehicleState`
-  (ground truth from ``HIL_STATE_QUATERNION``, as the paper assumes full state) together with
-  the ``time_usec`` of the sensor frame to answer;
+  together with the ``time_usec`` of the sensor frame to answer: the exact ground truth of
+  ``ODOMETRY`` (float32; the paper assumes the full state) when the client is made with
+  ``odometry=True``, else ``HIL_STATE_QUATERNION`` (what a PX4 in HIL gets: position quantised to
+  about 1.1 cm, velocity to 1 cm/s), or an estimate from the sensors;
 - :meth:`HilClient.send_controls` answers with ``HIL_ACTUATOR_CONTROLS`` echoing that
   ``time_usec`` (lockstep flag set, ``SAFETY_ARMED`` when armed);
 - it sends its own ``HEARTBEAT`` at 1 Hz of simulation time;
 - a frame set the gateway re-sends (same ``time_usec``: the gateway lost our answer, e.g. to
   garbage on the link) is answered again with the same controls.
 
-A *frame set* is what the gateway sends for one simulation time: ``HIL_SENSOR`` followed by
-``HIL_STATE_QUATERNION`` (and ``HIL_GPS`` / ``HEARTBEAT`` when due). It is complete once both
-the sensor and the state message of that time are in.
+A *frame set* is what the gateway sends for one simulation time: ``HIL_SENSOR``, ``ODOMETRY``
+when the gateway is configured to send it, then ``HIL_STATE_QUATERNION`` (and ``HIL_GPS`` /
+``HEARTBEAT`` when due). It is complete once both the sensor and the state message of that time
+are in (the gateway sends ``ODOMETRY`` before the state message).
 
 Controls are rotor speed commands over the rotor limit, ``Ω_cmd / Ω_max``, clipped to [0, 1];
 non-finite values are refused (replaced by the last good value, counted) before they reach
@@ -43,9 +46,11 @@ from quadcosim.core.link.messages import (
     MSG_HIL_GPS,
     MSG_HIL_SENSOR,
     MSG_HIL_STATE_QUATERNION,
+    MSG_ODOMETRY,
     decode_hil_gps,
     decode_hil_sensor,
     decode_hil_state_values,
+    decode_odometry_values,
     encode_hil_actuator_quad,
 )
 
@@ -137,17 +142,20 @@ class HilClient:
         set completes; a ``HIL_GPS`` frame, which the gateway sends behind its set, is fused
         when the next set completes (before its sensor sample): the estimate of a time never
         depends on how the bytes were split on the way.
+    odometry : bool
+        Fly on the exact state of each set's ``ODOMETRY`` (the gateway's ``odometry`` setting);
+        a set without one falls back to its ``HIL_STATE_QUATERNION`` (counted: ``no_odometry``).
 
     Attributes
     ----------
     counters : dict
         ``frame_sets`` (complete sets received), ``repeats`` (re-sent sets seen again),
         ``answers`` (HIL_ACTUATOR_CONTROLS sent), ``reanswers`` (answers to re-sent sets),
-        ``heartbeats_sent``, ``controls_clipped``, ``controls_refused``.
+        ``heartbeats_sent``, ``controls_clipped``, ``controls_refused``, ``no_odometry``.
     """
 
     def __init__(self, sysid: int, port: int, host: str = "127.0.0.1", home: Home | None = None, name: str = "",
-                 estimator=None) -> None:  # fmt: skip
+                 estimator=None, odometry: bool = False) -> None:  # fmt: skip
         self.sysid = int(sysid)
         self.port = int(port)
         self.host = host
@@ -156,7 +164,7 @@ class HilClient:
         self.name = name or f"sysid {sysid}"
         self.sock: socket.socket | None = None
         self.encoder = framing.Encoder(self.sysid, messages.AUTOPILOT_COMPONENT_ID)
-        accept = (MSG_HIL_SENSOR, MSG_HIL_STATE_QUATERNION, MSG_HIL_GPS, MSG_HEARTBEAT)
+        accept = (MSG_HIL_SENSOR, MSG_HIL_STATE_QUATERNION, MSG_HIL_GPS, MSG_HEARTBEAT, MSG_ODOMETRY)
         self.parser = framing.FrameParser(accept_sysid=self.sysid, accept_msgids=accept)
         self._fast = framing.fast_path(self.sysid, accept)
         self.closed = False
@@ -168,6 +176,9 @@ class HilClient:
         self._sensor_payload = b""
         self._state_payload = b""
         self._gps_payload = b""
+        self.odometry = bool(odometry)
+        self._odometry_payload = b""
+        self._odometry_usec = -3
         self.estimator = estimator
         self._gps_pending: bytes | None = None
         self._sensor_usec = -1
@@ -178,7 +189,7 @@ class HilClient:
         self._hb_next = 0
         self._good = [0.0, 0.0, 0.0, 0.0]
         self.counters = dict(frame_sets=0, repeats=0, answers=0, reanswers=0, heartbeats_sent=0,
-                             controls_clipped=0, controls_refused=0)  # fmt: skip
+                             controls_clipped=0, controls_refused=0, no_odometry=0)  # fmt: skip
 
     # -- connection ------------------------------------------------------------------------------
 
@@ -276,6 +287,10 @@ class HilClient:
             elif mid == MSG_HIL_STATE_QUATERNION:
                 self._state_payload = payload
                 self._state_usec = _U64.unpack_from(payload)[0]
+            elif mid == MSG_ODOMETRY:
+                self._odometry_payload = payload
+                self._odometry_usec = _U64.unpack_from(payload)[0]
+                continue
             elif mid == MSG_HIL_GPS:
                 self._gps_payload = payload
                 if self.estimator is not None:
@@ -296,7 +311,12 @@ class HilClient:
                     got = True
                 elif t_us > self.time_usec:
                     self.time_usec = t_us
-                    self.values = decode_hil_state_values(self._state_payload, self._geo)
+                    if self.odometry and self._odometry_usec == t_us:
+                        self.values = decode_odometry_values(self._odometry_payload)
+                    else:
+                        if self.odometry:
+                            self.counters["no_odometry"] += 1
+                        self.values = decode_hil_state_values(self._state_payload, self._geo)
                     if self.estimator is not None:
                         self.values = self._estimate(self.values)
                     self._state = None

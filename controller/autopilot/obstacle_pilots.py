@@ -68,7 +68,8 @@ def fly_obstacles(scenario, cfg) -> int:
     try:
         for k, ob in enumerate(obs):
             i = n_team + k
-            clients.append(HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"obstacle {i} ({ob.name})"))
+            clients.append(HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"obstacle {i} ({ob.name})",
+                                     odometry=scenario.state_source == "ground_truth"))  # as the team flies
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             socks.append(s)
             # its own port: the team takes its reports only from there (see traffic.TrafficReceiver)

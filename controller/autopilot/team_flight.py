@@ -296,13 +296,14 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     cascades = [build_cascade(v.vehicle, inner) for v in team]
     planner = TeamPlanner(scenario)
     estimating = scenario.state_source == "estimator"
-    logs = [ControlLog(Path(cfg.raw_dir) / f"{i + 1}_{v.name}.control.csv", scenario.results.decimation, scenario.dt,
+    logs = [ControlLog(Path(cfg.spool_dir) / f"{i + 1}_{v.name}.control.spool", scenario.results.decimation, scenario.dt,
                        estimate=estimating) for i, v in enumerate(team)]  # fmt: skip
     traffic = TrafficReceiver(scenario, cfg.traffic_port, cfg.port_offset, home) if scenario.moving_obstacles else None
     # "connecting" also says the traffic port listens: obstacle pilots may start broadcasting
     status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
+    exact = scenario.state_source == "ground_truth"
     clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})",
-                         estimator=make_estimator(scenario, home)) for i, v in enumerate(team)]  # fmt: skip
+                         estimator=make_estimator(scenario, home), odometry=exact) for i, v in enumerate(team)]  # fmt: skip
     fleet = None
     links: list = []
     if cfg.ground_links:

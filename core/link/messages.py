@@ -60,6 +60,7 @@ MSG_HIL_ACTUATOR_CONTROLS = 93
 MSG_HIL_SENSOR = 107
 MSG_HIL_GPS = 113
 MSG_HIL_STATE_QUATERNION = 115
+MSG_ODOMETRY = 331
 
 #: ``HIL_SENSOR.fields_updated`` groups as PX4 reads them.
 FIELDS_ACCEL = 0x7
@@ -87,6 +88,9 @@ _HIL_ACTUATOR_CONTROLS = struct.Struct("<QQ16fB")  # time_usec, flags, controls[
 _HEARTBEAT = struct.Struct("<IBBBBB")
 _GLOBAL_POSITION_INT = struct.Struct("<IiiiihhhH")
 _COMMAND_LONG = struct.Struct("<fffffffHBBB")  # param1..7, command, target_system, target_component, confirmation
+#: time_usec, x, y, z, q[4], vx, vy, vz, roll/pitch/yaw speed, pose_covariance[21],
+#: velocity_covariance[21], frame_id, child_frame_id, reset_counter, estimator_type, quality
+_ODOMETRY = struct.Struct("<Qfff4fffffff21f21fBBBBb")
 
 #: msgid -> the full-length payload layout of every message here.
 LAYOUTS: dict[int, struct.Struct] = {
@@ -97,6 +101,7 @@ LAYOUTS: dict[int, struct.Struct] = {
     MSG_HIL_SENSOR: _HIL_SENSOR,
     MSG_HIL_GPS: _HIL_GPS,
     MSG_HIL_STATE_QUATERNION: _HIL_STATE_QUATERNION,
+    MSG_ODOMETRY: _ODOMETRY,
 }
 for _msgid, _layout in LAYOUTS.items():
     if _layout.size != DIALECT[_msgid].length:
@@ -479,6 +484,52 @@ def encode_hil_state_fields(
         time_usec, qw, qx, qy, qz, p, q, r, lat_i, lon_i, alt_i, vn_i, ve_i, vd_i, ias_i, tas_i, ax_i, ay_i, az_i,
     )  # fmt: skip
     return enc.frame(MSG_HIL_STATE_QUATERNION, payload)
+
+
+#: ``ODOMETRY`` covariances: first element NaN = unknown (the message's convention), rest unused
+_UNKNOWN_COVARIANCE = (math.nan,) + (0.0,) * 20
+#: pose in local NED (``frame_id``), twist — velocity and rates — in body FRD (``child_frame_id``)
+_ODOMETRY_TAIL = (*_UNKNOWN_COVARIANCE, *_UNKNOWN_COVARIANCE, _mavlink.MAV_FRAME_LOCAL_NED, _mavlink.MAV_FRAME_BODY_FRD,
+                  0, _mavlink.MAV_ESTIMATOR_TYPE_UNKNOWN, 100)  # fmt: skip
+
+
+def _rotate(qw: float, qx: float, qy: float, qz: float, a: float, b: float, c: float,
+            inverse: bool) -> tuple[float, float, float]:  # fmt: skip
+    """``(a, b, c)`` rotated by the unit quaternion (body→NED), or by its inverse (NED→body)."""
+    if inverse:
+        qx, qy, qz = -qx, -qy, -qz
+    # v' = v + 2w (u × v) + 2 u × (u × v), u = (qx, qy, qz)
+    tx, ty, tz = 2.0 * (qy * c - qz * b), 2.0 * (qz * a - qx * c), 2.0 * (qx * b - qy * a)
+    return (a + qw * tx + (qy * tz - qz * ty), b + qw * ty + (qz * tx - qx * tz), c + qw * tz + (qx * ty - qy * tx))
+
+
+def encode_odometry_fields(
+    enc: Encoder, time_usec: int, x: float, y: float, z: float, qw: float, qx: float, qy: float, qz: float,
+    vn: float, ve: float, vd: float, p: float, q: float, r: float,
+) -> bytes:  # fmt: skip
+    """``ODOMETRY`` frame of the plant's exact state: position NED [m] (``frame_id``
+    MAV_FRAME_LOCAL_NED), attitude body→NED quaternion, velocity NED [m/s] sent in body FRD
+    and body rates FRD [rad/s] (``child_frame_id`` MAV_FRAME_BODY_FRD, as the message defines
+    its twist); covariances unknown (NaN first elements), quality 100.
+
+    The ground truth in float32 (about 1e-6 m at 10 m from home), where ``HIL_STATE_QUATERNION``
+    quantises position to 1e-7° (about 1.1 cm) and velocity to 1 cm/s.
+    """
+    u, v, w = _rotate(qw, qx, qy, qz, vn, ve, vd, inverse=True)
+    payload = _ODOMETRY.pack(time_usec, x, y, z, qw, qx, qy, qz, u, v, w, p, q, r, *_ODOMETRY_TAIL)
+    return enc.frame(MSG_ODOMETRY, payload)
+
+
+def decode_odometry_values(payload: bytes) -> tuple[float, ...]:
+    """``(t [s], x, y, z [m NED], vx, vy, vz [m/s NED], φ, θ, ψ [rad], p, q, r [rad/s])`` of a
+    (zero-padded) ``ODOMETRY`` payload with its twist in body FRD (as
+    :func:`encode_odometry_fields` writes it), as plain floats: the same tuple as
+    :func:`decode_hil_state_values`."""
+    v = _ODOMETRY.unpack_from(payload)
+    qw, qx, qy, qz = v[4], v[5], v[6], v[7]
+    phi, theta, psi = euler_of_quaternion(qw, qx, qy, qz)
+    vn, ve, vd = _rotate(qw, qx, qy, qz, v[8], v[9], v[10], inverse=False)
+    return (v[0] * 1e-6, v[1], v[2], v[3], vn, ve, vd, phi, theta, psi, v[11], v[12], v[13])
 
 
 def encode_heartbeat(enc: Encoder, hb: Heartbeat) -> bytes:

@@ -11,7 +11,7 @@ its JSON Schema)::
 
     [gateway]                  # loop settings: mode, speed, dt, port_offset, bind, resend_after,
                                # give_up_after, connect_timeout, hold_time, epoch_usec, seed,
-                               # end_time, heartbeat_rate, state_every, spin_wait, fmu,
+                               # end_time, heartbeat_rate, state_every, odometry, spin_wait, fmu,
                                # ready_file, summary_file
     [home]                     # lat, lon [deg], alt [m AMSL]: geodetic origin of NED
     [wind]                     # velocity [m/s NED], gust_std [m/s], gust_tau [s]: the default
@@ -65,6 +65,18 @@ from quadcosim.core.schema.common import (
 from quadcosim.core.schema.errors import ConfigError, Loc, problem, problems
 from quadcosim.core.schema.messages import explain, messages
 from quadcosim.core.schema.plant import PlantOverrides
+
+#: what a plant telemetry file may be (the table its spool becomes, see quadcosim.core.spool)
+TELEMETRY_SUFFIXES = (".parquet", ".csv", ".spool")
+
+
+def _telemetry_suffix(path: Path | None) -> Path | None:
+    if path is not None and path.suffix not in TELEMETRY_SUFFIXES:
+        raise ValueError(f"{str(path)!r} must end in one of {', '.join(TELEMETRY_SUFFIXES)}")
+    return path
+
+
+TelemetryPath = Annotated[FilePath, AfterValidator(_telemetry_suffix)]
 
 DEFAULT_EPOCH_USEC = 1_704_067_200_000_000  # 2024-01-01T00:00:00Z
 #: the tables of a gateway config file besides [gateway]
@@ -163,7 +175,8 @@ class VehicleConfig(SchemaModel):
     sensors: SensorConfig = key(SensorConfig(), "Sensor models")
     wind: Wind = key(Wind(), "Wind on this vehicle", default_doc="the config's [wind]")
     disturbances: Events = key((), "External force/torque events (sorted by time)", alias="disturbance")
-    telemetry: FilePath = key(None, "Plant telemetry file (absent: none)", default_doc="none")
+    telemetry: TelemetryPath = key(None, "Plant telemetry file: .parquet, .csv, or .spool (binary rows, see quadcosim.core.spool; "
+                                        "absent: none)", default_doc="none")
     tlog: FilePath = key(None, "MAVLink log of the HIL link (absent: none)", default_doc="none")
     telemetry_every: Integer = integer(1, "Write telemetry every n-th step", ge=1)
 
@@ -182,8 +195,8 @@ class VehicleConfig(SchemaModel):
 
 #: the loop settings, the keys of the file's [gateway] table
 SETTINGS = ("mode", "speed", "dt", "port_offset", "bind", "resend_after", "give_up_after", "connect_timeout",
-            "hold_time", "epoch_usec", "seed", "end_time", "heartbeat_rate", "state_every", "spin_wait", "fmu",
-            "ready_file", "summary_file")
+            "hold_time", "epoch_usec", "seed", "end_time", "heartbeat_rate", "state_every", "odometry", "spin_wait",
+            "fmu", "ready_file", "summary_file")
 
 
 class GatewayConfig(SchemaModel):
@@ -213,6 +226,9 @@ class GatewayConfig(SchemaModel):
                                      default_doc="none")
     heartbeat_rate: Number = number(1.0, "HEARTBEAT rate, simulation time", "Hz", gt=0.0)
     state_every: Integer = integer(1, "Send HIL_STATE_QUATERNION every n-th step", ge=1)
+    odometry: Bool = key(False, "Also send the plant's exact state as ODOMETRY (float32: position NED, quaternion, "
+                                "body velocity and rates) before each HIL_STATE_QUATERNION, for autopilots that fly "
+                                "on ground truth")
     spin_wait: Number = number(waiting.DEFAULT_SPIN, "Lockstep: non-blocking polls before a wait blocks "
                                                      "(quadcosim.core.waiting; wall clock)", "s", ge=0.0, le=0.01)
     fmu: FilePath = key(None, "Quadrotor.fmu (absent: built by quadcosim.fmu.build.ensure_fmu())", default_doc="none")

@@ -32,7 +32,8 @@ class RunConfig(SchemaModel):
                                                         "included)", ge=1, le=65535)
     controller: RunController = key("", "Inner loop override (\"\": the scenario's)",
                                     allowed=", ".join(CONTROLLERS) + " or \"\" (the scenario's)")
-    raw_dir: Text = key("raw", "Folder of the control CSVs: <raw_dir>/<sysid>_<name>.control.csv")
+    spool_dir: Text = key(".run", "Folder of the control rows while the run flies: <spool_dir>/<sysid>_<name>.control.spool "
+                                   "(binary, see quadcosim.core.spool; the runner merges them into telemetry/)")
     status_file: Text = key(".run/status.json", "Progress/status file the runner reads")
     connect_timeout: Number = number(60.0, "Waiting for a gateway to listen (wall clock)", "s", gt=0.0)
     frame_timeout: Number = number(30.0, "Waiting for a frame set before giving up (wall clock)", "s", gt=0.0)

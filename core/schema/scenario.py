@@ -75,7 +75,7 @@ Vec3 = tuple[float, float, float]
 CONTROLLERS = ("anfis", "backstepping")
 #: where the autopilot's state comes from: HIL_STATE_QUATERNION (the paper's full state), or
 #: its own estimate from HIL_SENSOR and HIL_GPS (quadcosim.controller.estimation.estimator)
-STATE_SOURCES = ("ground_truth", "estimator")
+STATE_SOURCES = ("ground_truth", "hil_state", "estimator")
 STARTS = ("hover", "ground")
 ROLES = ("leader", "follower")
 SHAPES = ("triangle", "line", "custom")
@@ -475,11 +475,14 @@ class Scenario(SchemaModel):
     mode: Mode = mode_key()
     speed: Number = speed_key()
     controller: Controller = key("anfis", "Inner loop: `anfis` (hybrid backstepping–ANFIS) or `backstepping`")
-    state_source: StateSource = key("ground_truth", "What the autopilots fly on: `ground_truth` "
-                                                    "(`HIL_STATE_QUATERNION`, the paper's full state) or `estimator` "
-                                                    "(each vehicle's own attitude filter and Kalman filter on "
-                                                    "`HIL_SENSOR` and `HIL_GPS`; ground truth only until the estimator "
-                                                    "has its first GPS fix, 0.1 s); pair it with `[sensors] noise = true`")
+    state_source: StateSource = key("ground_truth", "What the autopilots fly on: `ground_truth` (the plant's exact "
+                                                    "state, the paper's full state: `ODOMETRY` in float32), `hil_state` "
+                                                    "(`HIL_STATE_QUATERNION`, what a PX4 in HIL gets: position "
+                                                    "quantised to 1e-7 deg, about 1.1 cm, velocity to 1 cm/s) or "
+                                                    "`estimator` (each vehicle's own attitude filter and Kalman filter "
+                                                    "on `HIL_SENSOR` and `HIL_GPS`; `HIL_STATE_QUATERNION` only until "
+                                                    "the estimator has its first GPS fix, 0.1 s); pair it with "
+                                                    "`[sensors] noise = true`")
     seed: Integer = seed_key()
     epoch: Epoch = key(DEFAULT_EPOCH, "Wall-clock date of simulation time 0, for tlog stamps",
                        default_doc="`2024-01-01T00:00:00Z`",

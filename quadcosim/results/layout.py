@@ -3,18 +3,19 @@
 Layout (the project's DESIGN conventions)::
 
     <root>/<scenario>_<YYYYmmdd-HHMMSS>/
-        scenario.toml                  the scenario as run (defaults filled in)
-        telemetry/<sysid>_<name>.csv   merged plant + controller telemetry, one row per plant sample
-        telemetry/units.json           unit of every telemetry column
-        mavlink/<sysid>_<name>.tlog    MAVLink log per vehicle
-        raw/<sysid>_<name>.plant.csv   what the gateway wrote (input of the merge)
-        raw/<sysid>_<name>.control.csv what the controller process wrote (input of the merge);
-                                       while a run flies both are binary spools (*.csv.spool,
-                                       see quadcosim.core.spool), written as CSV when it ends
-        metrics.json                   see :mod:`quadcosim.results.metrics`
-        figures/*.png                  see :mod:`quadcosim.results.figures`
-        report.md                      see :mod:`quadcosim.results.report`
-        timing.json                    machine-dependent figures (the only file that differs between reruns)
+        scenario.toml                    the scenario as run (defaults filled in)
+        telemetry/<sysid>_<name>.parquet plant + controller telemetry, one row per plant sample
+        telemetry/units.json             unit of every telemetry column
+        mavlink/<sysid>_<name>.tlog      the HIL link: every message between gateway and autopilot
+        mavlink/<sysid>_<name>.gcs.tlog  what a ground station connected to the vehicle receives
+        ulog/<sysid>_<name>.ulg          PX4 ULog of the vehicle (Flight Review, PlotJuggler, pyulog)
+        metrics.json                     see :mod:`quadcosim.results.metrics`
+        figures/*.png, figures/flight.gif  see :mod:`quadcosim.results.figures`
+        report.md, report.html           see :mod:`quadcosim.results.report`
+        timing.json                      machine-dependent figures (the only file that differs between reruns)
+        .run/                            the run's work folder (configs, logs, status, and while it
+                                         flies the telemetry spools <sysid>_<name>.plant.spool and
+                                         .control.spool); removed after a good run
 
 """
 
@@ -33,13 +34,19 @@ log = logging.getLogger(__name__)
 
 
 TELEMETRY_DIR = "telemetry"
+TELEMETRY_SUFFIX = ".parquet"
 MAVLINK_DIR = "mavlink"
-RAW_DIR = "raw"
+ULOG_DIR = "ulog"
 FIGURES_DIR = "figures"
+#: the run's private work folder (configs, logs, status, telemetry spools)
+WORK_DIR = ".run"
 SCENARIO_FILE = "scenario.toml"
 METRICS_FILE = "metrics.json"
 TIMING_FILE = "timing.json"
 REPORT_FILE = "report.md"
+REPORT_HTML_FILE = "report.html"
+#: the team's flight in the XY plane, under FIGURES_DIR
+ANIMATION_FILE = "flight.gif"
 UNITS_FILE = "units.json"
 
 #: FMU outputs in the order the gateway writes them: the FMU's declared outputs.
@@ -64,6 +71,10 @@ class ResultsError(RuntimeError):
 # layout
 
 
+#: the subfolders every run folder has
+RESULT_DIRS = (TELEMETRY_DIR, MAVLINK_DIR, ULOG_DIR, FIGURES_DIR)
+
+
 def run_folder_name(scenario_name: str, when: _dt.datetime) -> str:
     """``<scenario>_<YYYYmmdd-HHMMSS>``; characters unsafe in file names become ``-``."""
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", scenario_name).strip("-") or "run"
@@ -83,7 +94,7 @@ def create_run_folder(root: str | Path, scenario_name: str, when: _dt.datetime |
     while folder.exists():
         folder = root / f"{base}-{n}"
         n += 1
-    for sub in (TELEMETRY_DIR, MAVLINK_DIR, RAW_DIR, FIGURES_DIR):
+    for sub in RESULT_DIRS:
         (folder / sub).mkdir(parents=True, exist_ok=True)
     return folder
 
@@ -96,23 +107,37 @@ def vehicle_stem(sysid: int, name: str) -> str:
 
 
 def telemetry_path(folder: str | Path, sysid: int, name: str) -> Path:
-    """``telemetry/<sysid>_<name>.csv`` of a run folder."""
-    return Path(folder) / TELEMETRY_DIR / f"{vehicle_stem(sysid, name)}.csv"
+    """``telemetry/<sysid>_<name>.parquet`` of a run folder."""
+    return Path(folder) / TELEMETRY_DIR / f"{vehicle_stem(sysid, name)}{TELEMETRY_SUFFIX}"
 
 
 def tlog_path(folder: str | Path, sysid: int, name: str) -> Path:
-    """``mavlink/<sysid>_<name>.tlog`` of a run folder."""
+    """``mavlink/<sysid>_<name>.tlog``: the vehicle's HIL link as the gateway saw it."""
     return Path(folder) / MAVLINK_DIR / f"{vehicle_stem(sysid, name)}.tlog"
 
 
-def raw_plant_path(folder: str | Path, sysid: int, name: str) -> Path:
-    """Where the gateway's plant CSV of a vehicle goes (input of :func:`merge_telemetry`)."""
-    return Path(folder) / RAW_DIR / f"{vehicle_stem(sysid, name)}.plant.csv"
+def gcs_tlog_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """``mavlink/<sysid>_<name>.gcs.tlog``: what a ground station connected to the vehicle receives."""
+    return Path(folder) / MAVLINK_DIR / f"{vehicle_stem(sysid, name)}.gcs.tlog"
 
 
-def raw_control_path(folder: str | Path, sysid: int, name: str) -> Path:
-    """Where the controller process's CSV of a vehicle goes (input of :func:`merge_telemetry`)."""
-    return Path(folder) / RAW_DIR / f"{vehicle_stem(sysid, name)}.control.csv"
+def ulog_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """``ulog/<sysid>_<name>.ulg`` of a run folder."""
+    return Path(folder) / ULOG_DIR / f"{vehicle_stem(sysid, name)}.ulg"
+
+
+PLANT_PART_SUFFIX = ".plant.spool"
+CONTROL_PART_SUFFIX = ".control.spool"
+
+
+def plant_part_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """The gateway's spool of a vehicle's plant rows while the run flies (input of the merge)."""
+    return Path(folder) / WORK_DIR / f"{vehicle_stem(sysid, name)}{PLANT_PART_SUFFIX}"
+
+
+def control_part_path(folder: str | Path, sysid: int, name: str) -> Path:
+    """The controller's spool of a vehicle's control rows while the run flies (input of the merge)."""
+    return Path(folder) / WORK_DIR / f"{vehicle_stem(sysid, name)}{CONTROL_PART_SUFFIX}"
 
 
 # --------------------------------------------------------------------------------------------

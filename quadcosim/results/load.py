@@ -1,22 +1,70 @@
-"""A finished run loaded back: its scenario and every vehicle's telemetry as arrays."""
+"""A finished run loaded back: its scenario and every vehicle's telemetry as arrays.
+
+A vehicle's columns are read from its Parquet file when first asked for (:class:`Columns`), so
+loading a run costs only what its reader uses: a metric of positions never reads the rotor
+speeds.
+"""
 
 from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from quadcosim.core.schema.scenario import Scenario, ScenarioError, load_scenario
-from quadcosim.results.layout import SCENARIO_FILE, TELEMETRY_DIR, ResultsError
-from quadcosim.results.telemetry import read_telemetry
+from quadcosim.results.layout import SCENARIO_FILE, TELEMETRY_DIR, TELEMETRY_SUFFIX, ResultsError
+from quadcosim.results.telemetry import read_columns, read_telemetry, telemetry_columns
 
 log = logging.getLogger(__name__)
 
-_TELEMETRY_NAME = re.compile(r"^(?P<sysid>\d+)_(?P<name>.+)\.csv$")
+_TELEMETRY_NAME = re.compile(r"^(?P<sysid>\d+)_(?P<name>.+)\.(?P<kind>parquet|csv)$")
+
+
+class Columns(Mapping):
+    """The numeric (or the text) columns of one telemetry file, each read on first access and kept."""
+
+    def __init__(self, path: Path, names: tuple[str, ...]) -> None:
+        self.path = path
+        self._names = names
+        self._cache: dict[str, object] = {}
+
+    def __getitem__(self, name: str):
+        if name not in self._cache:
+            if name not in self._names:
+                raise KeyError(name)
+            self._cache[name] = read_columns(self.path, [name])[name]
+        return self._cache[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names
+
+
+def _columns(path: Path) -> tuple[Mapping[str, np.ndarray], Mapping[str, tuple[str, ...]]]:
+    """A telemetry file's numeric and text columns: lazy for Parquet, read whole for CSV."""
+    if path.suffix == ".csv":
+        return read_telemetry(path)
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, ValueError) as exc:
+        raise ResultsError(f"cannot read telemetry file {path}: {exc}") from exc
+    text = tuple(f.name for f in schema if pa.types.is_dictionary(f.type) or pa.types.is_string(f.type))
+    numeric = tuple(n for n in telemetry_columns(path) if n not in text)
+    if "t" not in numeric:
+        raise ResultsError(f"{path}: no numeric 't' column (simulation time [s])")
+    return Columns(path, numeric), Columns(path, text)
 
 # --------------------------------------------------------------------------------------------
 # loading a run back
@@ -123,7 +171,8 @@ def scenario_roles(scenario: Scenario | None) -> dict[str, str]:
 
 
 def load_run(folder: str | Path) -> Run:
-    """Load a results folder: ``scenario.toml`` and every ``telemetry/<sysid>_<name>.csv``.
+    """Load a results folder: ``scenario.toml`` and every ``telemetry/<sysid>_<name>.parquet``
+    (or ``.csv``, as ``quadcosim export`` writes them).
 
     Roles come from the scenario; a vehicle the scenario does not name is the leader if its
     sysid is 1 and a follower otherwise. A telemetry file without rows is left out (logged).
@@ -134,16 +183,16 @@ def load_run(folder: str | Path) -> Run:
         raise ResultsError(f"{folder} is not a run folder: it has no {TELEMETRY_DIR}/ subfolder")
     scenario = read_scenario(folder)
     roles = scenario_roles(scenario)
-    found: list[tuple[int, str, Path]] = []
-    for p in tdir.glob("*.csv"):
+    found: dict[tuple[int, str], Path] = {}
+    for p in sorted(tdir.iterdir(), key=lambda q: q.suffix != TELEMETRY_SUFFIX):  # Parquet first
         m = _TELEMETRY_NAME.match(p.name)
         if m:
-            found.append((int(m["sysid"]), m["name"], p))
+            found.setdefault((int(m["sysid"]), m["name"]), p)
     if not found:
-        raise ResultsError(f"{tdir} holds no <sysid>_<name>.csv telemetry files")
+        raise ResultsError(f"{tdir} holds no <sysid>_<name>{TELEMETRY_SUFFIX} telemetry files")
     vehicles = []
-    for sysid, name, p in sorted(found):
-        data, text = read_telemetry(p)
+    for (sysid, name), p in sorted(found.items()):
+        data, text = _columns(p)
         if len(data["t"]) == 0:
             log.warning("%s has no rows (the run stopped before this vehicle flew); it is left out", p)
             continue

@@ -584,19 +584,23 @@ def mode_intervals(vehicle: VehicleRun) -> list[dict[str, object]]:
     """Contiguous stretches of the ``mode`` column (e.g. formation, line, bypass, resume, takeoff).
 
     Each is ``{"mode", "t_start_s", "t_end_s"}``; a stretch ends at the first row of the next one
-    (the last at the last row). Empty without a ``mode`` column.
+    (the last at the last row). Rows without a mode (no controller answer at that time) do not
+    end a stretch: the vehicle is still in the mode it was. Empty without a ``mode`` column.
     """
     modes = vehicle.text.get("mode")
     if not modes:
         return []
     t = vehicle.t
     out: list[dict[str, object]] = []
-    start = 0
-    for k in range(1, len(modes) + 1):
-        if k == len(modes) or modes[k] != modes[start]:
-            end = t[k] if k < len(modes) else t[-1]
-            out.append({"mode": modes[start], "t_start_s": float(t[start]), "t_end_s": float(end)})
-            start = k
+    current, start = None, 0
+    for k, mode in enumerate(modes):
+        if not mode or mode == current:
+            continue
+        if current is not None:
+            out.append({"mode": current, "t_start_s": float(t[start]), "t_end_s": float(t[k])})
+        current, start = mode, k
+    if current is not None:
+        out.append({"mode": current, "t_start_s": float(t[start]), "t_end_s": float(t[-1])})
     return out
 
 

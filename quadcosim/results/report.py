@@ -1,22 +1,29 @@
-"""Markdown reports: one run (``report.md`` with its metrics and figures), or several side by side.
+"""Reports: one run (``report.md`` and ``report.html`` with its metrics and figures), or several
+side by side.
 
-Reports hold no dates or machine figures, so a rerun of the same scenario gives the same file.
+A report is first built as a list of blocks (:mod:`quadcosim.results.report_blocks`), then
+written as Markdown and as a self-contained HTML page (:mod:`quadcosim.results.report_html`),
+so the two always say the same.
+
+Reports hold no dates or machine figures, so a rerun of the same scenario gives the same files.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from quadcosim.core.schema.scenario import Scenario
 from quadcosim.results import figures as F
 from quadcosim.results import metrics as M
-from quadcosim.results.layout import FIGURES_DIR, REPORT_FILE
+from quadcosim.results.layout import ANIMATION_FILE, FIGURES_DIR, REPORT_FILE, REPORT_HTML_FILE
 from quadcosim.results.load import Run
+from quadcosim.results.report_blocks import Block, Bullets, Heading, Notice, Paragraph, Picture, Table, _fmt, to_markdown
 
 COMPARISON_DIR = "figures"
 ANGLE_SYMBOL = {"phi": "φ", "theta": "θ"}
+#: how to draw the figures of a run reported without them
+DRAW_HINT = "quadcosim report <run folder>"
 
 
 def controller_name(scenario: Scenario | None) -> str | None:
@@ -32,24 +39,6 @@ def run_labels(runs: Sequence[Run]) -> list[str]:
     return labels
 
 
-def _fmt(x: object, digits: int = 4) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float):
-        if not math.isfinite(x):
-            return "—"
-        return f"{x:.{digits}g}"
-    return str(x)
-
-
-def _table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(_fmt(c).replace("|", "\\|") for c in row) + " |" for row in rows]
-    return lines
-
-
 def _get(d: object, *keys: str) -> object:
     for k in keys:
         if not isinstance(d, Mapping) or k not in d:
@@ -58,121 +47,159 @@ def _get(d: object, *keys: str) -> object:
     return d
 
 
-def metrics_tables(m: Mapping[str, object]) -> list[str]:
-    """Markdown tables of one run's metrics dict (:func:`quadcosim.results.metrics.compute_metrics`)."""
-    lines: list[str] = []
+def metrics_blocks(m: Mapping[str, object]) -> list[Block]:
+    """The tables (with their headings and notes) of one run's metrics dict
+    (:func:`quadcosim.results.metrics.compute_metrics`)."""
+    blocks: list[Block] = []
     vehicles = m.get("vehicles") or {}
     rows = []
     for name, v in vehicles.items():  # type: ignore[union-attr]
         att = v.get("attitude", {})
-        rows.append([
+        rows.append((
             name, v.get("role"),
             _get(v, "tracking_rmse_m", "x"), _get(v, "tracking_rmse_m", "y"), _get(v, "tracking_rmse_m", "z"),
             _get(v, "tracking_rmse_m", "xyz"),
             _get(att, "phi", "peak_rad"), _get(att, "theta", "peak_rad"),
             _get(att, "phi", "rms_rad"), _get(att, "theta", "rms_rad"),
             _get(v, "control_effort", "U2"), _get(v, "control_effort", "U3"), _get(v, "control_effort", "U4"),
-        ])
-    lines += ["### Per vehicle", ""]
-    lines += _table(
-        ["vehicle", "role", "RMSE x [m]", "RMSE y [m]", "RMSE z [m]", "RMSE 3-D [m]",
-         "peak φ [rad]", "peak θ [rad]", "RMS φ [rad]", "RMS θ [rad]",
-         "∫U2² [N²s]", "∫U3² [N²s]", "∫U4² [N²m²s]"],
-        rows,
-    )
+        ))
+    blocks += [Heading(3, "Per vehicle"),
+               _tab(["vehicle", "role", "RMSE x [m]", "RMSE y [m]", "RMSE z [m]", "RMSE 3-D [m]",
+                     "peak φ [rad]", "peak θ [rad]", "RMS φ [rad]", "RMS θ [rad]",
+                     "∫U2² [N²s]", "∫U3² [N²s]", "∫U4² [N²m²s]"], rows)]
     est_rows = [[name, _get(v, "estimation_error", "position_m", "rms"), _get(v, "estimation_error", "position_m", "peak"),
                  _get(v, "estimation_error", "velocity_m_s", "rms"), *(_get(v, "estimation_error", "attitude_rad", a, "rms")
                  for a in ("phi", "theta", "psi"))]
                 for name, v in vehicles.items() if "estimation_error" in v]  # type: ignore[union-attr]  # fmt: skip
     if est_rows:
-        lines += ["", "### State estimation", "",
-                  "The autopilots flew on their own estimates from HIL_SENSOR and HIL_GPS; their error "
-                  "against the plant's state:", ""]
-        lines += _table(["vehicle", "position RMS [m]", "position peak [m]", "velocity RMS [m/s]",
-                         "φ RMS [rad]", "θ RMS [rad]", "ψ RMS [rad]"], est_rows)  # fmt: skip
+        blocks += [Heading(3, "State estimation"),
+                   Paragraph("The autopilots flew on their own estimates from HIL_SENSOR and HIL_GPS; their error "
+                             "against the plant's state:"),
+                   _tab(["vehicle", "position RMS [m]", "position peak [m]", "velocity RMS [m/s]",
+                         "φ RMS [rad]", "θ RMS [rad]", "ψ RMS [rad]"], est_rows)]
     form = m.get("formation") or {}
     if form:
-        lines += ["", "### Formation", "",
-                  f"The team reached its formation slots at t = {_fmt(form.get('t_converged_s'))} s "
-                  f"(every follower within {_fmt(_get(m, 'settings', 'convergence_band'))} m of its slot for "
-                  f"{_fmt(_get(m, 'settings', 'convergence_hold'))} s); from then on the formation error "
-                  f"(actual minus commanded offset from the leader) has RMSE "
-                  f"{_fmt(form.get('rmse_after_convergence_m'))} m.", ""]
-        lines += _table(
-            ["follower", "RMSE [m]", "max [m]", "converged at [s]", "RMSE after [m]"],
-            [[n, f.get("rmse_m"), f.get("max_error_m"), f.get("t_converged_s"), f.get("rmse_after_convergence_m")]
-             for n, f in form.get("followers", {}).items()],
-        )
+        blocks += [Heading(3, "Formation"),
+                   Paragraph(f"The team reached its formation slots at t = {_fmt(form.get('t_converged_s'))} s "
+                             f"(every follower within {_fmt(_get(m, 'settings', 'convergence_band'))} m of its slot for "
+                             f"{_fmt(_get(m, 'settings', 'convergence_hold'))} s); from then on the formation error "
+                             f"(actual minus commanded offset from the leader) has RMSE "
+                             f"{_fmt(form.get('rmse_after_convergence_m'))} m."),
+                   _tab(["follower", "RMSE [m]", "max [m]", "converged at [s]", "RMSE after [m]"],
+                        [[n, f.get("rmse_m"), f.get("max_error_m"), f.get("t_converged_s"), f.get("rmse_after_convergence_m")]
+                         for n, f in form.get("followers", {}).items()])]
     sep = m.get("separation") or {}
     if sep:
-        lines += ["", "### Separation", "",
-                  f"Minimum distance between team members: {_fmt(sep.get('min_distance_m'))} m "
-                  f"({_fmt(sep.get('pair'))} at t = {_fmt(sep.get('t_s'))} s).", ""]
-        lines += _table(["pair", "min distance [m]", "at t [s]"],
-                        [[k, p.get("min_distance_m"), p.get("t_s")] for k, p in sep.get("pairs", {}).items()])
+        blocks += [Heading(3, "Separation"),
+                   Paragraph(f"Minimum distance between team members: {_fmt(sep.get('min_distance_m'))} m "
+                             f"({_fmt(sep.get('pair'))} at t = {_fmt(sep.get('t_s'))} s)."),
+                   _tab(["pair", "min distance [m]", "at t [s]"],
+                        [[k, p.get("min_distance_m"), p.get("t_s")] for k, p in sep.get("pairs", {}).items()])]
     obs = m.get("obstacles") or {}
     if obs:
-        lines += ["", "### Obstacles", ""]
-        lines += _table(["obstacle", "kind", "min distance [m]", "vehicle", "at t [s]"],
+        blocks += [Heading(3, "Obstacles"),
+                   _tab(["obstacle", "kind", "min distance [m]", "vehicle", "at t [s]"],
                         [[k, o.get("kind"), o.get("min_distance_m"), o.get("vehicle"), o.get("t_s")]
-                         for k, o in obs.get("obstacles", {}).items()])
+                         for k, o in obs.get("obstacles", {}).items()])]
     modes = m.get("modes") or []
     if any(iv.get("mode") != "formation" for iv in modes):  # type: ignore[union-attr]
-        lines += ["", "### Leader modes", ""]
-        lines += _table(["mode", "from [s]", "to [s]"], [[iv.get("mode"), iv.get("t_start_s"), iv.get("t_end_s")] for iv in modes])
+        blocks += [Heading(3, "Leader modes"),
+                   _tab(["mode", "from [s]", "to [s]"], [[iv.get("mode"), iv.get("t_start_s"), iv.get("t_end_s")] for iv in modes])]
     dist = m.get("disturbances") or []
     if dist:
-        lines += ["", "### Disturbances", "",
-                  "Rejection time: from the disturbance until the tracking error is back within "
-                  f"{_fmt(_get(m, 'settings', 'rejection_margin'))} m of its pre-disturbance level and "
-                  f"stays there {_fmt(_get(m, 'settings', 'rejection_hold'))} s.", ""]
-        lines += _table(["vehicle", "t [s]", "pre error [m]", "peak error [m]", "rejection time [s]"],
+        blocks += [Heading(3, "Disturbances"),
+                   Paragraph("Rejection time: from the disturbance until the tracking error is back within "
+                             f"{_fmt(_get(m, 'settings', 'rejection_margin'))} m of its pre-disturbance level and "
+                             f"stays there {_fmt(_get(m, 'settings', 'rejection_hold'))} s."),
+                   _tab(["vehicle", "t [s]", "pre error [m]", "peak error [m]", "rejection time [s]"],
                         [[d.get("vehicle"), d.get("t_s"), d.get("pre_error_m"), d.get("peak_error_m"),
-                          d.get("rejection_time_s")] for d in dist])
-    return lines
+                          d.get("rejection_time_s")] for d in dist])]
+    return blocks
 
 
-def _figure_lines(drawn: Sequence[F.FigureInfo], rel_dir: str) -> list[str]:
-    lines = ["## Figures", ""]
-    for f in drawn:
-        paper = f" (paper fig. {f.paper})" if f.paper else ""
-        alt = f.caption.replace("[", "(").replace("]", ")")  # brackets would end the alt text
-        lines += [f"### {f.caption}{paper}", "", f"![{alt}]({rel_dir}/{f.filename})", ""]
-    return lines
+def metrics_tables(m: Mapping[str, object]) -> list[str]:
+    """Markdown lines of :func:`metrics_blocks` (one run's metrics tables)."""
+    return to_markdown(metrics_blocks(m)).splitlines()
+
+
+def _tab(header: Sequence[str], rows: Sequence[Sequence[object]]) -> Table:
+    return Table(tuple(header), tuple(tuple(r) for r in rows))
+
+
+def _figure_blocks(drawn: Sequence[F.FigureInfo], rel_dir: str) -> list[Block]:
+    return [Picture(f"{rel_dir}/{f.filename}", f.caption, f.paper) for f in drawn]
+
+
+def partial_notice(run: Run, status: str) -> Notice | None:
+    """The warning a run whose ``status`` is not ``done`` opens with (None for a finished run)."""
+    if status == "done":
+        return None
+    planned = f" of {run.scenario.duration:g} s" if run.scenario is not None else ""
+    flown = max((float(v.t[-1]) for v in run.vehicles), default=0.0)
+    return Notice(f"**Partial run** (status `{status}`): the flight ended at t = {flown:.2f} s{planned}; "
+                  "the metrics and figures cover what was flown.")
+
+
+def run_blocks(run: Run, m: Mapping[str, object], drawn: Sequence[F.FigureInfo] | None,
+               animation: str | None = None, status: str = "done") -> list[Block]:  # fmt: skip
+    """One run's report: title, the partial-run notice (``status`` not ``done``), description,
+    the run's facts, metrics tables, then the animation (``animation``, relative to the report)
+    and the figures (``drawn``, in ``figures/``), or, when ``drawn`` is None, how to draw them."""
+    blocks: list[Block] = [Heading(1, run.name)]
+    notice = partial_notice(run, status)
+    if notice is not None:
+        blocks.append(notice)
+    desc = run.scenario.description if run.scenario is not None else ""
+    if desc:
+        blocks.append(Paragraph(desc.strip()))
+    ctrl = controller_name(run.scenario)
+    blocks += [
+        Bullets((f"inner loop: {ctrl or 'not stated'}",
+                 f"simulated: {_fmt(m.get('duration_s'))} s",
+                 "vehicles: " + ", ".join(f"{v.sysid} {v.name} ({v.role})" for v in run.vehicles))),
+        Heading(2, "Metrics"),
+        Paragraph("All in SI (m, s, rad, N); the full set is in `metrics.json`."),
+    ]
+    blocks += metrics_blocks(m)
+    blocks.append(Heading(2, "Figures"))
+    if drawn is None:
+        blocks.append(Paragraph(f"The figures and the flight animation were not drawn for this report; draw them "
+                                f"with `{DRAW_HINT}`."))
+        return blocks
+    if animation is not None:
+        blocks.append(Picture(animation, "Animation of the flight in the XY plane", embed=False))
+    blocks += _figure_blocks(drawn, FIGURES_DIR)
+    return blocks
 
 
 def write_report(run: Run, out_dir: str | Path | None = None, settings: M.MetricSettings | None = None,
-                 status: str = "done") -> Path:  # fmt: skip
-    """Draw the run's figures into ``<out_dir>/figures/`` and write ``<out_dir>/report.md``
-    (``out_dir`` defaults to the run folder); a run whose ``status`` is not ``done`` is marked
-    partial at the top. Returns the report's path."""
+                 status: str = "done", *, figures: bool = True, animation: bool = True, workers: int | None = None,
+                 metrics: Mapping[str, object] | None = None) -> Path:  # fmt: skip
+    """Write ``<out_dir>/report.md`` and the self-contained ``<out_dir>/report.html`` (``out_dir``
+    defaults to the run folder); return the Markdown report's path.
+
+    ``figures``: draw the figures into ``<out_dir>/figures/`` (``workers``: see
+    :func:`quadcosim.results.figures.draw_run_figures`) and, with ``animation``, the flight's
+    GIF (:mod:`quadcosim.results.animation`); without figures the reports say how to draw them.
+    ``metrics``: the run's metrics dict when already computed (else computed here with
+    ``settings``). A run whose ``status`` is not ``done`` is marked partial at the top.
+    """
+    from quadcosim.results import report_html  # it renders this module's blocks
+
     out_dir = Path(out_dir or run.folder)
-    drawn = F.draw_run_figures(run, out_dir / FIGURES_DIR)
-    m = M.compute_metrics(run, settings)
-    lines = [f"# {run.name}", ""]
-    if status != "done":
-        planned = f" of {run.scenario.duration:g} s" if run.scenario is not None else ""
-        flown = max((float(v.t[-1]) for v in run.vehicles), default=0.0)
-        lines += [f"> **Partial run** (status `{status}`): the flight ended at t = {flown:.2f} s{planned}; "
-                  "the metrics and figures cover what was flown.", ""]
-    desc = run.scenario.description if run.scenario is not None else ""
-    if desc:
-        lines += [desc.strip(), ""]
-    ctrl = controller_name(run.scenario)
-    lines += [
-        f"- inner loop: {ctrl or 'not stated'}",
-        f"- simulated: {_fmt(m.get('duration_s'))} s",
-        "- vehicles: " + ", ".join(f"{v.sysid} {v.name} ({v.role})" for v in run.vehicles),
-        "",
-        "## Metrics",
-        "",
-        "All in SI (m, s, rad, N); the full set is in `metrics.json`.",
-        "",
-    ]
-    lines += metrics_tables(m)
-    lines += [""] + _figure_lines(drawn, FIGURES_DIR)
+    drawn = F.draw_run_figures(run, out_dir / FIGURES_DIR, workers=workers) if figures else None
+    gif = None
+    if figures and animation:
+        from quadcosim.results.animation import write_animation
+
+        if write_animation(run, out_dir / FIGURES_DIR / ANIMATION_FILE) is not None:
+            gif = f"{FIGURES_DIR}/{ANIMATION_FILE}"
+    m = metrics if metrics is not None else M.compute_metrics(run, settings)
+    blocks = run_blocks(run, m, drawn, gif, status)
     path = out_dir / REPORT_FILE
-    path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(to_markdown(blocks), encoding="utf-8")
+    report_html.write_html(blocks, out_dir / REPORT_HTML_FILE, title=run.name)
     return path
 
 
@@ -216,21 +243,29 @@ def write_comparison(runs: Sequence[Run], out_dir: str | Path, labels: Sequence[
                      settings: M.MetricSettings | None = None) -> Path:
     """Side-by-side report of several runs (e.g. ANFIS vs backstepping on one scenario).
 
-    Writes ``<out_dir>/report.md`` with a metrics table (one column per run) and the comparison
-    figures in ``<out_dir>/figures/``. Returns the report's path.
+    Writes ``<out_dir>/report.md`` and ``<out_dir>/report.html`` with a metrics table (one
+    column per run) and the comparison figures in ``<out_dir>/figures/``. Returns the Markdown
+    report's path.
     """
+    from quadcosim.results import report_html  # it renders this module's blocks
+
     if len(runs) < 2:
         raise ValueError(f"a comparison needs at least 2 runs, got {len(runs)}")
     labels = list(labels) if labels is not None else run_labels(runs)
     out_dir = Path(out_dir)
     drawn = F.draw_comparison_figures(runs, labels, out_dir / COMPARISON_DIR)
     ms = [M.compute_metrics(r, settings) for r in runs]
-    lines = ["# Comparison: " + " vs ".join(labels), ""]
-    lines += [f"- {lab}: `{r.folder}` (scenario {r.name})" for lab, r in zip(labels, runs)]
-    lines += ["", "## Metrics", ""]
-    lines += _table(["metric", *labels], _comparison_rows(ms, runs))
-    lines += [""] + _figure_lines(drawn, COMPARISON_DIR)
+    title = "Comparison: " + " vs ".join(labels)
+    blocks: list[Block] = [
+        Heading(1, title),
+        Bullets(tuple(f"{lab}: `{r.folder}` (scenario {r.name})" for lab, r in zip(labels, runs))),
+        Heading(2, "Metrics"),
+        _tab(["metric", *labels], _comparison_rows(ms, runs)),
+        Heading(2, "Figures"),
+        *_figure_blocks(drawn, COMPARISON_DIR),
+    ]
     path = out_dir / REPORT_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
+    path.write_text(to_markdown(blocks), encoding="utf-8")
+    report_html.write_html(blocks, out_dir / REPORT_HTML_FILE, title=title)
     return path

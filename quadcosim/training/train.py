@@ -5,7 +5,7 @@
    (position and/or yaw step) and ``leg`` (follow waypoints at a speed, as the formation legs
    do), plus ``[random]`` excitation points drawn from the file's seed.
 2. Each point is **flown** by the backstepping–backstepping cascade through the real
-   co-simulation (:func:`quadcosim.run.runner.run_scenario`: the plant FMU in a gateway process, the
+   co-simulation (:func:`quadcosim.flight.runner.run_scenario`: the plant FMU in a gateway process, the
    team controller process as its autopilot, MAVLink HIL over TCP, lockstep). ``hold`` and
    ``step`` points become the vehicles of shared runs (``batch`` per run, 50 m apart; their
    references never depend on each other: each is a rigid slot about a leader that holds its
@@ -48,6 +48,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import shutil
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -366,7 +367,7 @@ def _samples(euler: np.ndarray, rates: np.ndarray, att_ref: np.ndarray, att_ref_
 def channel_samples(log_: Mapping[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per channel, inputs (N, 2) = (e [rad], ė [rad/s]) and targets (N,) = U from a direct-fmpy log.
 
-    ``log_`` is what :func:`quadcosim.run.closed_loop.fly` returns (the test harness; training flies
+    ``log_`` is what :func:`quadcosim.flight.closed_loop.fly` returns (the test harness; training flies
     through the co-simulation, see :func:`telemetry_samples`).
     """
     st, refs, cmd = log_["state"], log_["refs"], log_["commands"]
@@ -502,7 +503,7 @@ def fly_points(
 
     from quadcosim.results import layout
     from quadcosim.results import telemetry
-    from quadcosim.run.runner import run_scenario
+    from quadcosim.flight.runner import run_scenario
     from quadcosim.core.schema.scenario import parse_scenario
 
     per_point: list[list[dict]] = [[] for _ in points]
@@ -513,13 +514,12 @@ def fly_points(
             sc = parse_scenario(run.scenario, run.scenario["name"])
             name = sc.name
             if (where / name).exists():
-                import shutil
-
                 shutil.rmtree(where / name)
             res = run_scenario(sc, where, progress=False, folder_name=name, write_results=False)
             if res.status != "done":
                 raise RuntimeError(f"training run {name} ended {res.status}; see {res.folder}")
             telemetry.merge_run(res.folder, [(sysid, vname) for sysid, vname, _, _ in run.vehicles])
+            shutil.rmtree(res.folder / layout.WORK_DIR, ignore_errors=True)  # configs and logs of a good run
             for sysid, vname, i, duration in run.vehicles:
                 tel, _ = telemetry.read_telemetry(layout.telemetry_path(res.folder, sysid, vname))
                 state = np.column_stack([tel[c] for c in ("x", "y", "z", "phi", "theta", "psi")])
@@ -675,7 +675,7 @@ def run_training(
         "n_points": len(points),
         "teacher": "BacksteppingAttitude with default AttitudeGains, default PositionController",
         "plant": f"Quadrotor.fmu, vehicle {settings.vehicle!r}",
-        "flown_by": "quadcosim.run.runner.run_scenario: gateway process (FMU) <-> controller process over MAVLink HIL, lockstep",
+        "flown_by": "quadcosim.flight.runner.run_scenario: gateway process (FMU) <-> controller process over MAVLink HIL, lockstep",
         "samples": "e, edot from the plant's attitude and body rates and the controller's logged references; U as logged",
         "n_runs": len(training_runs(points, settings)),
         "dt": settings.dt,

@@ -44,7 +44,7 @@ u64 = st.integers(0, 2**63)
 
 
 def test_layouts_are_pymavlinks():
-    assert set(messages.LAYOUTS) == {0, 33, 76, 93, 107, 113, 115}
+    assert set(messages.LAYOUTS) == {0, 33, 76, 93, 107, 113, 115, 331}
     for msgid, layout in messages.LAYOUTS.items():
         assert layout.format == mavlink.mavlink_map[msgid].unpacker.format
         assert layout.size == framing.DIALECT[msgid].length
@@ -273,3 +273,27 @@ def test_request_message_command_matches_pymavlink():
     assert data == theirs  # same sequence number (0), same bytes
     cmd = messages.decode_command_long(framing.FrameParser().feed(data)[0].payload)
     assert cmd.command == mavlink.MAV_CMD_REQUEST_MESSAGE and cmd.params[:2] == (33.0, 5300.0) and cmd.target_system == 4
+
+
+@given(u64, st.lists(st.floats(-1e3, 1e3, allow_nan=False, width=32), min_size=12, max_size=12),
+       st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=4, max_size=4).filter(lambda q: sum(c * c for c in q) > 0.1))  # fmt: skip
+def test_odometry_is_pymavlinks_message_and_round_trips_the_exact_state(t, v, q):
+    n = math.sqrt(sum(c * c for c in q))
+    qw, qx, qy, qz = (c / n for c in q)
+    x, y, z, vn, ve, vd, p, qr, r = v[:9]
+    enc = framing.Encoder(2, 200)
+    frame = messages.encode_odometry_fields(enc, t, x, y, z, qw, qx, qy, qz, vn, ve, vd, p, qr, r)
+    got = _parse_pymavlink(frame)[0]
+    assert got.get_type() == "ODOMETRY" and got.time_usec == t
+    assert got.frame_id == mavlink.MAV_FRAME_LOCAL_NED and got.child_frame_id == mavlink.MAV_FRAME_BODY_FRD
+    assert math.isnan(got.pose_covariance[0]) and math.isnan(got.velocity_covariance[0]) and got.quality == 100
+    assert (got.x, got.y, got.z) == (x, y, z)  # float32 inputs: exact
+    # the twist is in the body frame: its speed is the NED speed
+    assert math.hypot(got.vx, got.vy, got.vz) == pytest.approx(math.hypot(vn, ve, vd), rel=1e-5, abs=1e-4)
+    back = messages.decode_odometry_values(_decode_one(frame).payload)
+    assert back[0] == t * 1e-6 and back[1:4] == (x, y, z)
+    np.testing.assert_allclose(back[4:7], (vn, ve, vd), rtol=1e-5, atol=2e-4)
+    want = messages.quaternion_to_euler(np.array([qw, qx, qy, qz]))
+    got_euler = np.array(back[7:10])
+    assert np.allclose(np.cos(got_euler - want), 1.0, atol=1e-9) or abs(abs(want[1]) - math.pi / 2) < 1e-3
+    assert back[10:13] == pytest.approx((p, qr, r), rel=1e-7)

@@ -310,7 +310,7 @@ def test_optional_and_nested_values_round_trip() -> None:
 
 
 def test_team_start_state_defaults_round_trips_and_reaches_the_gateway() -> None:
-    from quadcosim.run.runner import gateway_configs
+    from quadcosim.flight.runner import gateway_configs
 
     data = modified(team__0__yaw=0.6,
                     team__0__initial={"offset": [-2.0, 0.0, 0.5], "euler": [0.3, -0.2], "rates": [0.0, 0.0, 1.0]},

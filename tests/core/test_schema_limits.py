@@ -400,7 +400,7 @@ def test_validate_prints_the_warning_and_succeeds(tmp_path: Path, capsys) -> Non
 
 
 def test_run_prints_the_warning_before_the_run_starts(tmp_path: Path, monkeypatch, capsys) -> None:
-    from quadcosim.run import runner
+    from quadcosim.flight import runner
 
     big = tmp_path / "big.toml"
     big.write_text(tomli_w.dumps(many(100, duration=3600.0)), encoding="utf-8")

@@ -162,7 +162,7 @@ def test_schema_command_writes_the_json_schema(tmp_path: Path, capsys: pytest.Ca
 
 def test_gateway_schema_accepts_the_runners_configs() -> None:
     jsonschema = pytest.importorskip("jsonschema")
-    from quadcosim.run.runner import gateway_configs
+    from quadcosim.flight.runner import gateway_configs
 
     sc = load_scenario(SCENARIOS / "paper_disturbance.toml")
     for cfg in gateway_configs(sc, 0, processes=2):

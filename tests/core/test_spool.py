@@ -98,3 +98,38 @@ def test_a_killed_writer_loses_at_most_its_last_rows_not_a_block(tmp_path):
     # at most the rows of one FLUSH_PERIOD and one look at the clock are lost (not up to a block of 512)
     assert 1000 - (spool.FLUSH_PERIOD / 0.002 + spool._CLOCK_EVERY) <= len(lines) <= 1000
     assert lines[0] == "0.0,0.0"
+
+
+def test_a_parquet_target_gets_a_table_with_units_and_labels(tmp_path):
+    import pyarrow.parquet as pq
+
+    path = tmp_path / "t.parquet"
+    sp = spool.RowSpool(path, ("t", "vz", "mode"), {2: ("hover", "climb")}, block_rows=3)
+    for k in range(7):
+        sp.add((k * 0.004, -0.5 * k, sp.label_index(2, "climb" if k > 3 else "hover")))
+    sp.close()
+    assert not spool.spool_path(path).exists()
+    table = pq.read_table(path)
+    assert table.column("vz").to_pylist() == [-0.5 * k for k in range(7)]
+    assert table.column("mode").to_pylist() == ["hover"] * 4 + ["climb"] * 3
+    assert table.schema.field("vz").metadata == {b"unit": b"m/s"}
+
+
+def test_a_spool_target_stays_the_spool_and_reads_back_block_by_block(tmp_path):
+    path = tmp_path / "rows.spool"
+    sp = spool.RowSpool(path, ("t", "x"), block_rows=4)
+    for k in range(10):
+        sp.add((float(k), 2.0 * k))
+    sp.close()
+    assert path.exists() and spool.spool_path(path) == path
+    opened = spool.open_spool(path)
+    assert opened.columns == ("t", "x") and opened.rows == 10
+    blocks = list(opened.blocks(rows=4))
+    assert [len(b) for b in blocks] == [4, 4, 2]
+    assert blocks[2].tolist() == [[8.0, 16.0], [9.0, 18.0]]
+    assert not spool.recover(path)  # a spool target has nothing to become
+
+
+def test_an_unknown_table_suffix_is_refused_naming_the_allowed(tmp_path):
+    with pytest.raises(ValueError, match=r"\.parquet"):
+        spool.RowSpool(tmp_path / "x.txt", ("t",))

@@ -22,6 +22,8 @@ from quadcosim.results import layout
 from quadcosim.results import load
 from quadcosim.results import telemetry
 from quadcosim.core.schema.scenario import dump_scenario, parse_scenario
+from quadcosim.controller.autopilot.control_log import MODES
+from quadcosim.core import spool
 from quadcosim.results.layout import CONTROL_COLUMNS, PLANT_OUTPUTS
 
 # ---- synthetic run folders --------------------------------------------------------------------
@@ -34,9 +36,13 @@ def _cell(v: float) -> str:
     return repr(float(v))
 
 
-def _write_csv(path: Path, header: list[str], rows: list[list[str]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(",".join(r) for r in [header, *rows]) + "\n", encoding="utf-8")
+def _write_spool(path: Path, header: list[str], rows: list[list[str]]) -> None:
+    """Rows as the gateway or the controller spool them while a run flies (text cells: ``mode``)."""
+    labels = {k: MODES for k, name in enumerate(header) if name == "mode"}
+    sp = spool.RowSpool(path, header, labels)
+    for row in rows:
+        sp.add([sp.label_index(k, c) if k in labels else float(c) for k, c in enumerate(row)])
+    sp.close()
 
 
 def _vehicle_rows(k_steps: int, pos_fn, ref_fn, phase: float) -> tuple[list[list[str]], list[list[str]]]:
@@ -57,7 +63,7 @@ def _vehicle_rows(k_steps: int, pos_fn, ref_fn, phase: float) -> tuple[list[list
 
 
 def make_run(root: Path, name: str = "synthetic", controller: str = "anfis", wobble: float = 0.2) -> Path:
-    """A results folder as the runner leaves it before ``finish_run``: scenario.toml and raw CSVs."""
+    """A results folder as the runner leaves it before ``finish_run``: scenario.toml and the spools."""
     folder = layout.create_run_folder(root, name, dt.datetime(2024, 1, 1, 12, 0, 0))
     scenario = {
         "name": name, "description": "synthetic flight along x", "duration": T_END, "controller": controller,
@@ -84,13 +90,13 @@ def make_run(root: Path, name: str = "synthetic", controller: str = "anfis", wob
             return (1.5 * t + ox + bump + 0.01 * s * math.sin(t), oy, -10.0), (1.5, 0.0, 0.0)
 
         plant, control = _vehicle_rows(n, pos, ref, phase=float(sysid))
-        _write_csv(layout.raw_plant_path(folder, sysid, vname),
-                   ["t", *PLANT_OUTPUTS, "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4"], plant)
-        _write_csv(layout.raw_control_path(folder, sysid, vname), ["t", *CONTROL_COLUMNS, "mode"], control)
+        _write_spool(layout.plant_part_path(folder, sysid, vname),
+                     ["t", *PLANT_OUTPUTS, "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4"], plant)
+        _write_spool(layout.control_part_path(folder, sysid, vname), ["t", *CONTROL_COLUMNS, "mode"], control)
     # the intruder: flown head-on at 4 m higher, its own plant log only
     plant, _ = _vehicle_rows(n, lambda t: ((40.0 - 2.0 * t, 0.0, -14.0), (-2.0, 0.0, 0.0)), lambda t: (0, 0, 0), 0.0)
-    _write_csv(layout.raw_plant_path(folder, 4, "intruder"),
-               ["t", *PLANT_OUTPUTS, "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4"], plant)
+    _write_spool(layout.plant_part_path(folder, 4, "intruder"),
+                 ["t", *PLANT_OUTPUTS, "omega_cmd_1", "omega_cmd_2", "omega_cmd_3", "omega_cmd_4"], plant)
     return folder
 
 
@@ -107,9 +113,11 @@ def test_run_folder_name_and_creation_never_reuse_a_folder(tmp_path):
     a = layout.create_run_folder(tmp_path, "s1", when)
     b = layout.create_run_folder(tmp_path, "s1", when)
     assert a.name == "s1_20240305-070809" and b.name == "s1_20240305-070809-2"
-    assert all((a / sub).is_dir() for sub in ("telemetry", "mavlink", "raw", "figures"))
-    assert layout.telemetry_path(a, 2, "follower1") == a / "telemetry" / "2_follower1.csv"
+    assert all((a / sub).is_dir() for sub in ("telemetry", "mavlink", "ulog", "figures"))
+    assert layout.telemetry_path(a, 2, "follower1") == a / "telemetry" / "2_follower1.parquet"
     assert layout.tlog_path(a, 1, "leader") == a / "mavlink" / "1_leader.tlog"
+    assert layout.gcs_tlog_path(a, 1, "leader") == a / "mavlink" / "1_leader.gcs.tlog"
+    assert layout.ulog_path(a, 1, "leader") == a / "ulog" / "1_leader.ulg"
     with pytest.raises(ValueError, match="sysid must be >= 1"):
         layout.vehicle_stem(0, "leader")
 
@@ -117,79 +125,114 @@ def test_run_folder_name_and_creation_never_reuse_a_folder(tmp_path):
 # ---- merge ----------------------------------------------------------------------------------
 
 
+def _spooled(path: Path, header: str, rows: list[tuple]) -> Path:
+    """A spool of ``rows`` (text cells for ``mode``) under ``header``."""
+    _write_spool(path, header.split(","), [[str(c) for c in r] for r in rows])
+    return path
+
+
+def _table(path: Path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist()
+
+
 def test_merge_joins_on_microseconds_exactly(tmp_path):
-    plant = tmp_path / "p.csv"
-    control = tmp_path / "c.csv"
-    plant.write_text(
-        "t,x,on_ground,omega_cmd_1\n"
-        "0.0,1.0,True,400\n"
-        "0.012000000000000002,1.25,False,400.5\n"   # 3 · 0.004 in floating point
-        "0.016,1.5000000000000002,0,401\n",
-        encoding="utf-8",
-    )
-    control.write_text(
-        "t,x_ref,U1,omega_cmd_1,mode\n"
-        "0.012,2,5.2,400.25,formation\n"             # 12000 µs / 1e6
-        "0.016,2.0,5.1e0,401.0,line\n"
-        "0.02,2.0,5.0,402.0,line\n",                 # no plant row at 20 ms: dropped
-        encoding="utf-8",
-    )
-    out = tmp_path / "m.csv"
+    plant = _spooled(tmp_path / "p.spool", "t,x,on_ground,omega_cmd_1", [
+        (0.0, 1.0, 1, 400),
+        (0.012000000000000002, 1.25, 0, 400.5),   # 3 · 0.004 in floating point
+        (0.016, 1.5000000000000002, 0, 401),
+    ])  # fmt: skip
+    control = _spooled(tmp_path / "c.spool", "t,x_ref,U1,omega_cmd_1,mode", [
+        (0.012, 2, 5.2, 400.25, "formation"),     # 12000 µs / 1e6
+        (0.016, 2.0, 5.1, 401.0, "line"),
+        (0.02, 2.0, 5.0, 402.0, "line"),          # no plant row at 20 ms: dropped
+    ])  # fmt: skip
+    out = tmp_path / "m.parquet"
     stats = telemetry.merge_telemetry(plant, control, out)
-    assert out.read_text(encoding="utf-8") == (
-        "t,x,on_ground,x_ref,U1,omega_cmd_1,mode,omega_applied_1\n"
-        "0.0,1.0,1,nan,nan,nan,nan,400\n"
-        "0.012000000000000002,1.25,0,2,5.2,400.25,formation,400.5\n"
-        "0.016,1.5000000000000002,0,2.0,5.1,401.0,line,401\n"
-    )
+    rows = _table(out)
+    assert list(rows[0]) == ["t", "x", "on_ground", "x_ref", "U1", "omega_cmd_1", "mode", "omega_applied_1"]
+    assert rows[0]["t"] == 0.0 and math.isnan(rows[0]["x_ref"]) and rows[0]["mode"] is None
+    assert rows[0]["on_ground"] == 1.0 and rows[0]["omega_applied_1"] == 400.0
+    assert rows[1] == {"t": 0.012000000000000002, "x": 1.25, "on_ground": 0.0, "x_ref": 2.0, "U1": 5.2,
+                       "omega_cmd_1": 400.25, "mode": "formation", "omega_applied_1": 400.5}
+    assert rows[2]["x"] == 1.5000000000000002 and rows[2]["mode"] == "line"
     assert stats == telemetry.MergeStats(rows=3, unmatched_plant=1, unmatched_control=1, bad_rows=0, duplicates=0)
+    assert not plant.exists() and not control.exists()  # no second copy stays behind
+
+
+def test_merged_file_carries_every_unit(tmp_path):
+    import pyarrow.parquet as pq
+
+    plant = _spooled(tmp_path / "p.spool", "t,vz,omega_cmd_1", [(0.0, 1.0, 400.0)])
+    telemetry.merge_telemetry(plant, None, tmp_path / "m.parquet", {"vehicle": "leader"})
+    schema = pq.read_schema(tmp_path / "m.parquet")
+    assert schema.field("vz").metadata == {b"unit": b"m/s"}
+    assert schema.field("omega_applied_1").metadata == {b"unit": b"rad/s"}
+    assert json.loads(schema.metadata[b"quadcosim.units"]) == {"t": "s", "vz": "m/s", "omega_applied_1": "rad/s"}
+    assert schema.metadata[b"vehicle"] == b"leader"
 
 
 def test_merge_counts_and_drops_garbage_rows(tmp_path):
-    plant = tmp_path / "p.csv"
-    plant.write_text("t,x\n0.0,1\n0.004,2\nnot-a-time,3\n0.008,3\n0.008,9\n0.01", encoding="utf-8")  # cut mid-row
-    stats = telemetry.merge_telemetry(plant, None, tmp_path / "m.csv")
-    assert (tmp_path / "m.csv").read_text() == "t,x\n0.0,1\n0.004,2\n0.008,3\n"
-    assert stats.bad_rows == 2 and stats.duplicates == 1 and stats.rows == 3
+    plant = _spooled(tmp_path / "p.spool", "t,x", [(0.0, 1), (0.004, 2), ("nan", 3), (0.008, 3), (0.008, 9), (0.006, 4)])
+    with open(plant, "ab") as f:
+        f.write(b"\x00" * 12)  # cut mid-row
+    stats = telemetry.merge_telemetry(plant, None, tmp_path / "m.parquet")
+    assert [(r["t"], r["x"]) for r in _table(tmp_path / "m.parquet")] == [(0.0, 1.0), (0.004, 2.0), (0.008, 3.0)]
+    assert stats.bad_rows == 1 and stats.duplicates == 2 and stats.rows == 3
 
 
-def test_merge_refuses_bad_headers_with_the_fix(tmp_path):
-    p = tmp_path / "p.csv"
-    p.write_text("time,x\n0,1\n", encoding="utf-8")
-    with pytest.raises(layout.ResultsError, match="first column must be 't'"):
-        telemetry.merge_telemetry(p, None, tmp_path / "m.csv")
-    p.write_text("t,x\n0,1\n", encoding="utf-8")
-    c = tmp_path / "c.csv"
-    c.write_text("t,x\n0,1\n", encoding="utf-8")
+def test_merge_streams_long_flights_block_by_block(tmp_path):
+    # more rows than one block, control rows for every other plant row
+    n = 3 * telemetry.ROW_GROUP + 17
+    t = np.arange(n) * 0.004
+    sp = spool.RowSpool(tmp_path / "p.spool", ("t", "x", "omega_cmd_1"))
+    sp.add_array(np.column_stack([t, np.sin(t), np.full(n, 400.0)]).ravel())
+    sp.close()
+    sc = spool.RowSpool(tmp_path / "c.spool", ("t", "U1", "mode"), {2: MODES})
+    sc.add_array(np.column_stack([t[::2], t[::2] * 2.0, np.full(len(t[::2]), 1.0)]).ravel())
+    sc.close()
+    stats = telemetry.merge_telemetry(tmp_path / "p.spool", tmp_path / "c.spool", tmp_path / "m.parquet")
+    assert stats.rows == n and stats.unmatched_plant == n // 2 and stats.unmatched_control == 0
+    data, text = telemetry.read_telemetry(tmp_path / "m.parquet")
+    assert np.array_equal(data["t"], t) and np.array_equal(data["x"], np.sin(t))
+    assert np.array_equal(data["U1"][::2], t[::2] * 2.0) and np.isnan(data["U1"][1::2]).all()
+    assert set(text["mode"][::2]) == {MODES[1]} and set(text["mode"][1::2]) == {""}
+
+
+def test_merge_refuses_clashing_columns_with_the_fix(tmp_path):
+    p = _spooled(tmp_path / "p.spool", "t,x", [(0, 1)])
+    c = _spooled(tmp_path / "c.spool", "t,x", [(0, 1)])
     with pytest.raises(layout.ResultsError, match=r"both have columns \['x'\]"):
-        telemetry.merge_telemetry(p, c, tmp_path / "m.csv")
-    (tmp_path / "e.csv").write_text("", encoding="utf-8")
-    with pytest.raises(layout.ResultsError, match="empty"):
-        telemetry.merge_telemetry(tmp_path / "e.csv", None, tmp_path / "m.csv")
+        telemetry.merge_telemetry(p, c, tmp_path / "m.parquet")
+    (tmp_path / "e.spool").write_bytes(b"")
+    with pytest.raises(ValueError, match="no header line"):
+        telemetry.merge_telemetry(tmp_path / "e.spool", None, tmp_path / "m.parquet")
 
 
 def test_merge_run_is_byte_identical_on_rerun_and_has_design_columns(tmp_path):
-    folder = make_run(tmp_path)
-    stats = telemetry.merge_run(folder)
+    folder = make_run(tmp_path / "a")
+    stats = telemetry.merge_leftovers(folder)
     assert set(stats) == {"1_leader", "2_follower1", "3_follower2", "4_intruder"}
     assert all(s.unmatched_plant == 0 and s.unmatched_control == 0 for k, s in stats.items() if k != "4_intruder")
-    first = folder_bytes(folder / "telemetry")
-    telemetry.merge_run(folder)
-    assert folder_bytes(folder / "telemetry") == first
-    header = (folder / "telemetry" / "1_leader.csv").read_text().splitlines()[0].split(",")
+    assert not list((folder / layout.WORK_DIR).glob("*.spool"))
+    again = make_run(tmp_path / "b")
+    telemetry.merge_leftovers(again)
+    assert folder_bytes(again / "telemetry") == folder_bytes(folder / "telemetry")
+    header = telemetry.telemetry_columns(folder / "telemetry" / "1_leader.parquet")
     assert header == ["t", *PLANT_OUTPUTS, *CONTROL_COLUMNS, "mode",
                       "omega_applied_1", "omega_applied_2", "omega_applied_3", "omega_applied_4"]
     units = json.loads((folder / "telemetry" / "units.json").read_text())
     assert set(header) <= set(units)
     assert units["t"] == "s" and units["z"] == "m" and units["vx"] == "m/s" and units["theta"] == "rad"
-    assert units["U2"] == "N" and units["U4"] == "N*m" and units["omega_applied_3"] == "rad/s"
-    assert units["acc_z"] == "m/s^2" and units["psi_ref"] == "rad" and units["mode"] == "text"
+    assert units["U2"] == "N" and units["U4"] == "N.m" and units["omega_applied_3"] == "rad/s"
+    assert units["acc_z"] == "m/s2" and units["psi_ref"] == "rad" and units["mode"] == "text"
     assert "?" not in units.values()
 
 
 def test_load_run_roles_arrays_and_scenario(tmp_path):
     folder = make_run(tmp_path)
-    telemetry.merge_run(folder)
+    telemetry.merge_leftovers(folder)
     run = load.load_run(folder)
     assert [(v.sysid, v.name, v.role) for v in run.vehicles] == [
         (1, "leader", "leader"), (2, "follower1", "follower"), (3, "follower2", "follower"), (4, "intruder", "obstacle")]
@@ -272,7 +315,7 @@ def test_comparison_report_side_by_side(tmp_path):
     a = make_run(tmp_path / "a", controller="anfis", wobble=0.2)
     b = make_run(tmp_path / "b", controller="backstepping", wobble=0.6)
     for f in (a, b):
-        telemetry.merge_run(f)
+        telemetry.merge_leftovers(f)
     out = tmp_path / "cmp"
     path = report.write_comparison([load.load_run(a), load.load_run(b)], out)
     text = path.read_text()
@@ -297,7 +340,7 @@ def test_report_cli_redraws_one_run_and_compares_two(tmp_path, capsys):
     a = make_run(tmp_path / "a", controller="anfis")
     b = make_run(tmp_path / "b", controller="backstepping", wobble=0.5)
     for f in (a, b):
-        telemetry.merge_run(f)
+        telemetry.merge_leftovers(f)
     assert cli.main(["report", str(a)]) == 0
     assert capsys.readouterr().out.strip() == str(a / "report.md")
     assert (a / "metrics.json").exists() and (a / "figures" / "traj_z.png").exists()
@@ -317,14 +360,14 @@ def test_report_cli_errors_name_the_problem(tmp_path, capsys):
     assert cli.main(["report", str(tmp_path)]) == 2
     assert "no telemetry/ subfolder" in capsys.readouterr().err
     a = make_run(tmp_path / "a")
-    telemetry.merge_run(a)
+    telemetry.merge_leftovers(a)
     assert cli.main(["report", str(a), str(a), "--label", "only-one"]) == 2
     assert "--label given 1 time(s) for 2 run(s)" in capsys.readouterr().err
 
 
 def test_metrics_of_loaded_run_match_direct_definitions(tmp_path):
     folder = make_run(tmp_path)
-    telemetry.merge_run(folder)
+    telemetry.merge_leftovers(folder)
     run = load.load_run(folder)
     leader = run.leader()
     m = metrics.compute_metrics(run)
@@ -335,37 +378,21 @@ def test_metrics_of_loaded_run_match_direct_definitions(tmp_path):
 
 
 def test_finish_run_on_a_run_stopped_early(tmp_path, caplog):
-    # Ctrl-C: the leader's file is cut mid-row, follower2 never wrote a row.
+    # Ctrl-C: the leader's spool is cut mid-row, follower2 never wrote a row.
     folder = make_run(tmp_path)
-    p = layout.raw_plant_path(folder, 3, "follower2")
-    p.write_text(p.read_text().splitlines()[0] + "\n")
-    p = layout.raw_plant_path(folder, 1, "leader")
-    text = p.read_text()
-    p.write_text(text[: len(text) // 3])
+    p = layout.plant_part_path(folder, 3, "follower2")
+    p.write_bytes(p.read_bytes().split(b"\n", 1)[0] + b"\n")
+    p = layout.plant_part_path(folder, 1, "leader")
+    raw = p.read_bytes()
+    p.write_bytes(raw[: len(raw) // 3])
     finish.finish_run(folder)
     run = load.load_run(folder)
     assert [v.name for v in run.vehicles] == ["leader", "follower1", "intruder"]
-    assert "no rows" in caplog.text and "malformed" in caplog.text
+    assert "no rows" in caplog.text and "partial row" in caplog.text
     m = json.loads((folder / "metrics.json").read_text())
     assert set(m["separation"]["pairs"]) == {"leader-follower1"}
     assert m["vehicles"]["leader"]["samples"] < m["vehicles"]["follower1"]["samples"]
     assert (folder / "figures" / "path_xy.png").exists()
-
-
-def test_merge_run_takes_raw_files_from_elsewhere(tmp_path):
-    folder = make_run(tmp_path / "a")
-    elsewhere = tmp_path / "gw"
-    elsewhere.mkdir()
-    src = layout.raw_plant_path(folder, 2, "follower1")
-    moved = elsewhere / "plant.csv"
-    moved.write_bytes(src.read_bytes())
-    src.unlink()
-    stats = telemetry.merge_run(folder, [(1, "leader"), (2, "follower1", moved, None), (7, "ghost")])
-    assert set(stats) == {"1_leader", "2_follower1"}
-    header = layout.telemetry_path(folder, 2, "follower1").read_text().splitlines()[0]
-    assert "U1" not in header and header.endswith("omega_applied_4")
-    with pytest.raises(ValueError, match=r"\(sysid, name\)"):
-        telemetry.merge_run(folder, [(1, "leader", "x")])
 
 
 def test_every_public_function_is_documented():
@@ -407,3 +434,43 @@ def test_shipped_scenarios_as_stored_in_a_run_folder_are_understood(tmp_path, na
     offsets = metrics.nominal_offsets(data, followers)
     if sc.formation.offsets:
         assert [tuple(offsets[n]) for n in followers] == [tuple(o) for o in sc.formation.offsets]
+
+
+# ---- export -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fmt", ["csv", "tsv", "json", "feather", "orc", "parquet"])
+def test_export_writes_every_vehicle_in_the_format_with_the_same_values(tmp_path, fmt):
+    import pandas as pd
+
+    from quadcosim.results import export
+
+    folder = make_run(tmp_path)
+    telemetry.merge_leftovers(folder)
+    out = tmp_path / "out"
+    assert cli.main(["export", str(folder), "--format", fmt, "--out", str(out)]) == 0
+    suffix = export.FORMATS[fmt][0]
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [f"{s}{suffix}" for s in ("1_leader", "2_follower1", "3_follower2", "4_intruder")] + ["units.json"])
+    reader = {"csv": pd.read_csv, "tsv": lambda p: pd.read_csv(p, sep="\t"), "feather": pd.read_feather,
+              "orc": pd.read_orc, "parquet": pd.read_parquet,
+              "json": lambda p: pd.read_json(p, lines=True)}[fmt]  # fmt: skip
+    back = reader(out / f"1_leader{suffix}")
+    original = pd.read_parquet(folder / "telemetry" / "1_leader.parquet")
+    assert list(back.columns) == list(original.columns)
+    numeric = [c for c in original.columns if c != "mode"]
+    exact = fmt != "json"  # pandas writes JSON numbers with 15 significant digits at most
+    np.testing.assert_allclose(back[numeric].to_numpy(float), original[numeric].to_numpy(float),
+                               rtol=0 if exact else 1e-14, atol=0 if exact else 1e-15)  # fmt: skip
+    assert list(back["mode"].fillna("")) == list(original["mode"].astype(str).replace("None", ""))
+
+
+def test_export_cli_defaults_to_csv_in_the_run_and_names_bad_input(tmp_path, capsys):
+    folder = make_run(tmp_path)
+    telemetry.merge_leftovers(folder)
+    assert cli.main(["export", str(folder), "--csv"]) == 0
+    assert (folder / "export" / "1_leader.csv").exists()
+    assert cli.main(["export", str(tmp_path / "nowhere")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert cli.main(["export", str(tmp_path)]) == 2
+    assert "no telemetry/*.parquet" in capsys.readouterr().err

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from quadcosim.core.ports import free_offset
-from quadcosim.run.runner import RunResult, run_scenario
+from quadcosim.flight.runner import RunResult, run_scenario
 from quadcosim.core.schema.scenario import load_scenario, replace_in
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -3,7 +3,6 @@ the gateway flies that plant and the controller that vehicle's nominal parameter
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 import statistics
@@ -13,7 +12,8 @@ import pytest
 
 from quadcosim.core.ports import free_offset
 from quadcosim.core.schema.scenario import load_scenario
-from quadcosim.run.runner import run_scenario
+from quadcosim.results.telemetry import read_telemetry
+from quadcosim.flight.runner import run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
@@ -22,8 +22,8 @@ G, B = 9.81, 3.13e-5  # the OS4's g and thrust factor, kept in the copy
 
 
 def _rows(path: Path) -> list[dict[str, float]]:
-    with path.open(encoding="utf-8") as f:
-        return [{k: float(v) for k, v in row.items() if k != "mode"} for row in csv.DictReader(f)]
+    data, _text = read_telemetry(path)
+    return [dict(zip(data, values)) for values in zip(*(a.tolist() for a in data.values()))]
 
 
 def test_a_leader_with_a_copied_vehicle_file_flies_it(tmp_path: Path) -> None:
@@ -45,8 +45,8 @@ def test_a_leader_with_a_copied_vehicle_file_flies_it(tmp_path: Path) -> None:
     assert result.status == "done"
     # the results folder's scenario holds the file's absolute path and loads again
     assert load_scenario(result.folder / "scenario.toml") == sc
-    leader = _rows(result.folder / "telemetry" / "1_leader.csv")
-    follower = _rows(result.folder / "telemetry" / "2_follower1.csv")
+    leader = _rows(result.folder / "telemetry" / "1_leader.parquet")
+    follower = _rows(result.folder / "telemetry" / "2_follower1.parquet")
     assert len(leader) == 751  # 3 s at 250 Hz, both ends
     # the gateway: the plant starts at the hover speed of a 0.7 kg vehicle and hovers there
     assert leader[0]["omega_1"] == pytest.approx(math.sqrt(MASS * G / (4.0 * B)))

@@ -13,7 +13,7 @@ import numpy as np
 from quadcosim.core import ports
 from quadcosim.core.schema.scenario import load_scenario, replace_in
 from quadcosim.results.load import load_run
-from quadcosim.run.runner import run_scenario
+from quadcosim.flight.runner import run_scenario
 
 
 def test_a_flood_of_the_ground_links_does_not_starve_the_team(tmp_path, scenarios_dir):

@@ -23,7 +23,7 @@ from quadcosim.core.schema.run import RunConfig
 from quadcosim.core.schema.scenario import load_scenario, replace_in
 from quadcosim.fmu.build import ensure_fmu
 from quadcosim.gateway.server import serve
-from quadcosim.run.runner import gateway_configs
+from quadcosim.flight.runner import gateway_configs
 
 ROOT = Path(__file__).resolve().parents[2]
 DURATION = 4.0  # s of simulated time, flown at ×1
@@ -49,7 +49,7 @@ def _fly_through_relays(tmp_path: Path, gw_offset: int, team_offset: int, **rela
               for i in range(len(sc.team))]  # fmt: skip
     try:
         run_cfg = RunConfig(port_offset=team_offset, traffic_port=ports.traffic_port(team_offset), controller=sc.controller,
-                            raw_dir=str(tmp_path / "raw"), status_file=str(tmp_path / "status.json"), frame_timeout=60.0)  # fmt: skip
+                            spool_dir=str(tmp_path / "spools"), status_file=str(tmp_path / "status.json"), frame_timeout=60.0)  # fmt: skip
         timing = fly_team(sc, run_cfg)
     finally:
         thread.join(30.0)

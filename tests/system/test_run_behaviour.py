@@ -36,7 +36,11 @@ def test_two_runs_give_identical_folders(tmp_path, port_offset, flight, scenario
     assert not any(k.startswith(".run") for k in ta)  # work files removed after success
     differ = sorted(k for k in ta if ta[k] != tb[k])
     assert differ == ["timing.json"]
-    assert len([k for k in ta if k.startswith("mavlink/")]) == 5
+    ground = [k for k in ta if k.startswith("mavlink/") and k.endswith(".gcs.tlog")]  # a GCS's view
+    hil = [k for k in ta if k.startswith("mavlink/") and k.endswith(".tlog") and k not in ground]  # the HIL link
+    assert len(hil) == len(ground) == 5
+    assert len([k for k in ta if k.startswith("ulog/") and k.endswith(".ulg")]) == 5
+    assert len([k for k in ta if k.startswith("telemetry/") and k.endswith(".parquet")]) == 5
     run = load_run(a.folder)
     assert len(run.vehicles) == 5
     assert len(run.leader().t) == 2001  # 8 s at 250 Hz, both ends
@@ -48,7 +52,7 @@ def test_malformed_scenario_is_refused_before_anything_starts(tmp_path, scenario
     bad.write_text(text.replace('controller = "anfis"', 'controller = "pid"').replace("duration = 60.0", "duration = -1.0"),
                    encoding="utf-8")  # fmt: skip
     out = tmp_path / "results"
-    from quadcosim.run.runner import run_scenario
+    from quadcosim.flight.runner import run_scenario
 
     with pytest.raises(ScenarioError) as info:
         run_scenario(bad, out, progress=False, port_offset=0)
@@ -97,8 +101,8 @@ def test_killed_gateway_ends_the_run_with_partial_results(tmp_path, port_offset,
     assert str(folder) in stderr
     run = load_run(folder)
     for v in run.vehicles:
-        # what was flown up to the kill is there (the plant CSV is written in blocks, so the
-        # last fraction of a second may be missing)
+        # what was flown up to the kill is there (the plant rows are spooled in blocks, at
+        # least every FLUSH_PERIOD, so the last fraction of a second may be missing)
         assert 1.0 < v.t[-1] < 60.0
     assert (folder / "metrics.json").exists() and (folder / "report.md").exists()
     assert (folder / ".run" / "gateway0.log").exists()  # kept for diagnosis

@@ -70,6 +70,7 @@ def _all_gone(pids: list[int], timeout: float = 20.0) -> bool:
 def test_a_killed_runner_takes_its_processes_with_it(tmp_path, port_offset):
     runner = _start_run(tmp_path, port_offset, "--realtime")
     kids = _wait_for_children(runner, 2)  # the gateway and the team's controller
+    time.sleep(2.0)  # a little real-time flight
     runner.send_signal(signal.SIGKILL)  # no chance to stop them itself
     runner.wait()
     try:
@@ -78,6 +79,18 @@ def test_a_killed_runner_takes_its_processes_with_it(tmp_path, port_offset):
         for pid in kids:
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
+    # nothing that was flown is lost: the spools the processes left become the telemetry
+    import quadcosim
+
+    (folder,) = tmp_path.iterdir()
+    assert sorted(p.name for p in (folder / ".run").glob("*.spool")) == [
+        "1_leader.control.spool", "1_leader.plant.spool", "2_follower1.control.spool", "2_follower1.plant.spool",
+        "3_follower2.control.spool", "3_follower2.plant.spool"]
+    run = quadcosim.load(folder)
+    assert not list((folder / ".run").glob("*.spool"))
+    for name in run.vehicles:
+        t = run.telemetry(name).index
+        assert 0.5 < t[-1] < 10.0 and t[0] == 0.0, name
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to find the run's processes")

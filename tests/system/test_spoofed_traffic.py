@@ -15,7 +15,7 @@ from quadcosim.core.geo import Home
 from quadcosim.core.link.framing import Encoder
 from quadcosim.core.link.messages import encode_global_position_int
 from quadcosim.core.schema.scenario import load_scenario
-from quadcosim.run.runner import run_scenario
+from quadcosim.flight.runner import run_scenario
 
 
 def test_forged_obstacle_reports_do_not_blind_the_team(tmp_path, scenarios_dir):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from quadcosim import cli
-from quadcosim.run.closed_loop import fly
+from quadcosim.flight.closed_loop import fly
 from quadcosim.controller.laws import anfis as A
 from quadcosim.controller.laws import fis_io
 from quadcosim.training import train as training
@@ -19,7 +19,7 @@ from quadcosim.controller.laws.anfis_controller import CHANNELS, AnfisAttitudeCo
 from quadcosim.controller.laws.cascade import make_cascade
 from quadcosim.controller.laws.params import NominalParams
 from quadcosim.controller.laws.types import PositionReference
-from quadcosim.run.runner import gateway_configs
+from quadcosim.flight.runner import gateway_configs
 from quadcosim.core.schema.scenario import parse_scenario
 
 SCEN = Path(__file__).resolve().parents[2] / "scenarios" / "training"
@@ -46,13 +46,13 @@ def test_smoke_points_fly_as_scenario_runs_of_the_co_simulation(smoke_run):
         scenario = tomllib.loads((runs / run / "scenario.toml").read_text())
         assert scenario["controller"] == "backstepping" and scenario["mode"] == "lockstep"
         assert [v["name"] for v in scenario["team"]] == names
-        tel = sorted(p.name for p in (runs / run / "telemetry").glob("*.csv"))
-        assert tel == [f"{i + 1}_{n}.csv" for i, n in enumerate(names)]
+        tel = sorted(p.name for p in (runs / run / "telemetry").glob("*.parquet"))
+        assert tel == [f"{i + 1}_{n}.parquet" for i, n in enumerate(names)]
         assert all((runs / run / "mavlink" / f"{i + 1}_{n}.tlog").stat().st_size > 0 for i, n in enumerate(names))
     # the tilted start of point 0 is in its telemetry: the plant began at φ = 0.3 rad, θ = −0.2 rad
     from quadcosim.results import telemetry
 
-    tel, _ = telemetry.read_telemetry(runs / "train_points0" / "telemetry" / "1_p000.csv")
+    tel, _ = telemetry.read_telemetry(runs / "train_points0" / "telemetry" / "1_p000.parquet")
     assert tel["phi"][0] == pytest.approx(0.3) and tel["theta"][0] == pytest.approx(-0.2)
     assert tel["t"][1] - tel["t"][0] == pytest.approx(0.008)  # decimate = 2 at dt = 4 ms
 

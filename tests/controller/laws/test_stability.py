@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadcosim.run.closed_loop import fly
+from quadcosim.flight.closed_loop import fly
 from quadcosim.controller.laws.attitude import AttitudeGains, BacksteppingAttitude, attitude_errors, attitude_lyapunov
 from quadcosim.controller.laws.backstepping import ReducedModel, quartic_lyapunov, rate_feedback
 from quadcosim.controller.laws.cascade import Cascade

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from quadcosim.run.closed_loop import COMMAND_NAMES, REF_NAMES, STATE_NAMES, fly, vehicle_parameters
+from quadcosim.flight.closed_loop import COMMAND_NAMES, REF_NAMES, STATE_NAMES, fly, vehicle_parameters
 from quadcosim.controller.laws.cascade import Cascade, inner_loops, make_cascade
 from quadcosim.controller.laws.params import NominalParams
 from quadcosim.controller.laws.position import PositionController

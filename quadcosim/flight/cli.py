@@ -1,6 +1,6 @@
 """``quadcosim run SCENARIO``: fly a scenario end to end and write its results folder.
 
-A thin shell over :func:`quadcosim.run.runner.run_scenario` (and :func:`~quadcosim.run.runner.run_compare`
+A thin shell over :func:`quadcosim.flight.runner.run_scenario` (and :func:`~quadcosim.flight.runner.run_compare`
 for ``--compare``). Exit status: 0 done, 2 malformed scenario or option, or a results folder that
 cannot be made or written (nothing started; one line names the path and the fix), 3 the run
 failed (the folder holds what was flown), 130 interrupted (the folder holds what was
@@ -60,6 +60,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--require-signing", action="store_true",
                         help="refuse unsigned ground-station messages (commands get DENIED); needs --signing-key")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-figures", action="store_true",
+                        help="draw no figures or animation (the reports say so; 'quadcosim report RUN' draws them later)")
 
 
 def _warn_before_the_run(args: argparse.Namespace) -> None:
@@ -78,7 +80,7 @@ def _warn_before_the_run(args: argparse.Namespace) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Entry point of ``quadcosim run``."""
-    from quadcosim.run.runner import RunError, run_compare, run_scenario
+    from quadcosim.flight.runner import RunError, run_compare, run_scenario
     from quadcosim.core.schema.scenario import ScenarioError
 
     if args.speed is not None and not args.realtime:
@@ -114,7 +116,7 @@ def main(args: argparse.Namespace) -> int:
     _warn_before_the_run(args)
     kwargs = dict(port_offset=args.port_offset, realtime=args.realtime, speed=args.speed,
                   progress=not args.no_progress, gateway_processes=args.gateway_processes,
-                  ground_links=args.ground_links)  # fmt: skip
+                  ground_links=args.ground_links, figures=not args.no_figures)  # fmt: skip
     try:
         if args.compare:
             runs, report = run_compare(args.scenario, args.out, **kwargs)

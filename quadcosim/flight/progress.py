@@ -1,7 +1,10 @@
 """A one-line progress bar on stderr: simulated time, speed as a multiple of real time, ETA.
 
-The speed is the flight's, as ``timing.json`` gives it: measured from the first update that
-shows simulated time passing, so the processes' start-up does not count.
+While the run flies, the speed is the present one: simulated over wall time across the last
+:data:`WINDOW` wall seconds, so a speed change (``+``/``-`` in real time) or a pause shows at
+once. The final line shows the flight's speed as ``timing.json`` and the command's last line
+give it (passed to :meth:`ProgressBar.finish`); without it, the mean since the first update
+that showed simulated time passing, so the processes' start-up does not count.
 
 No dependency: on a terminal the line is redrawn in place (``\\r``); on anything else a plain
 line is written at most every ``plain_every`` wall seconds, so logs stay short.
@@ -11,7 +14,11 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from typing import TextIO
+
+#: wall seconds over which the running speed is measured
+WINDOW = 2.0
 
 
 class ProgressBar:
@@ -44,6 +51,8 @@ class ProgressBar:
         self.note = ""
         #: (simulated [s], wall [s] since t0) of the first update with simulated time passing
         self._origin: tuple[float, float] | None = None
+        #: (wall [s] since t0, simulated [s]) of the updates of the last WINDOW seconds
+        self._recent: deque[tuple[float, float]] = deque()
 
     def line(self, t_sim: float, wall: float, speed: float | None = None) -> str:
         """The text of the bar at simulated time ``t_sim`` [s] after ``wall`` seconds (speed
@@ -59,7 +68,8 @@ class ProgressBar:
         tail = f"  {self.note}" if self.note else ""
         return f"{head}[{bar}] {t_sim:7.2f}/{self.total:.2f} s sim  x{speed:6.1f} real time  ETA {eta_txt}{tail}"
 
-    def _speed(self, t_sim: float, wall: float) -> float:
+    def _mean_speed(self, t_sim: float, wall: float) -> float:
+        """Simulated over wall time since the first update that showed simulated time passing."""
         if self._origin is None:
             if t_sim <= 0.0:
                 return 0.0
@@ -67,10 +77,25 @@ class ProgressBar:
         t0, w0 = self._origin
         return (t_sim - t0) / (wall - w0) if wall > w0 and t_sim > t0 else 0.0
 
+    def speed(self, t_sim: float, wall: float) -> float:
+        """Record simulated time ``t_sim`` [s] at ``wall`` seconds since the bar began and return the
+        present speed (× real time): over the last :data:`WINDOW` seconds once that much has passed."""
+        mean = self._mean_speed(t_sim, wall)
+        if self._origin is None:
+            return mean
+        recent = self._recent
+        recent.append((wall, t_sim))
+        while len(recent) > 2 and wall - recent[1][0] >= WINDOW:
+            recent.popleft()
+        w0, s0 = recent[0]
+        if wall - w0 < 0.5 * WINDOW:
+            return mean
+        return max(t_sim - s0, 0.0) / (wall - w0)
+
     def update(self, t_sim: float) -> None:
         """Redraw for simulated time ``t_sim`` [s]."""
         wall = time.monotonic() - self.t0
-        speed = self._speed(t_sim, wall)
+        speed = self.speed(t_sim, wall)
         if self.tty:
             self.stream.write("\r" + self.line(t_sim, wall, speed) + "\x1b[K")
             self.stream.flush()
@@ -80,9 +105,10 @@ class ProgressBar:
             self.stream.write(self.line(t_sim, wall, speed) + "\n")
             self.stream.flush()
 
-    def finish(self, t_sim: float) -> None:
-        """Draw the final state and end the line."""
+    def finish(self, t_sim: float, speed: float | None = None) -> None:
+        """Draw the final state with the flight's ``speed`` (× real time; default the mean
+        since simulated time began to pass) and end the line."""
         wall = time.monotonic() - self.t0
-        line = self.line(t_sim, wall, self._speed(t_sim, wall))
+        line = self.line(t_sim, wall, speed if speed is not None else self._mean_speed(t_sim, wall))
         self.stream.write(("\r" if self.tty else "") + line + ("\x1b[K" if self.tty else "") + "\n")
         self.stream.flush()

@@ -50,8 +50,8 @@ from quadcosim.results import load
 
 from quadcosim.core import waiting
 from quadcosim.gateway.control import MAX_SPEED
-from quadcosim.run.keys import TerminalKeys, key_command
-from quadcosim.run.processes import (
+from quadcosim.flight.keys import TerminalKeys, key_command
+from quadcosim.flight.processes import (
     Proc, StartFailure, describe_exit, read_json, start_process, stop_all, wait_ready, wait_status,
 )
 from quadcosim.core.schema.gateway import GatewayConfig, InitialState, SensorConfig, VehicleConfig, dump_config
@@ -60,7 +60,7 @@ from quadcosim.core.schema.scenario import Scenario, TeamVehicle, dump_scenario,
 
 log = logging.getLogger(__name__)
 
-WORK_DIR = ".run"
+WORK_DIR = layout.WORK_DIR
 #: gateway settings of scenario runs: a long re-send wait keeps lockstep tlogs free of
 #: timing-dependent repeats on a loaded machine (re-sends only cover lost answers)
 RESEND_AFTER = 1.0
@@ -107,8 +107,8 @@ def _vehicle_config(scenario: Scenario, index: int) -> VehicleConfig:
         instance=index, sysid=sysid, name=v.name, vehicle=v.vehicle, plant=v.plant, initial=initial,
         sensors=SensorConfig(noise=scenario.sensors.noise), wind=scenario.wind,
         disturbances=tuple(d.event() for d in scenario.disturbances if d.vehicle == v.name),
-        telemetry=Path(layout.RAW_DIR) / f"{sysid}_{v.name}.plant.csv",
-        tlog=Path(layout.MAVLINK_DIR) / f"{sysid}_{v.name}.tlog",
+        telemetry=layout.plant_part_path(".", sysid, v.name),
+        tlog=layout.tlog_path(".", sysid, v.name),
         telemetry_every=scenario.results.decimation,
     )  # fmt: skip
 
@@ -135,16 +135,17 @@ def gateway_configs(scenario: Scenario, offset: int, processes: int = 1, realtim
             resend_after=RESEND_AFTER, give_up_after=GIVE_UP_AFTER if not realtime else 3600.0,
             connect_timeout=120.0, epoch_usec=int(round(scenario.epoch_unix * 1e6)), home=scenario.home,
             seed=scenario.seed, end_time=scenario.duration, spin_wait=spin_wait, fmu=fmu,
+            odometry=scenario.state_source == "ground_truth",
             ready_file=Path(WORK_DIR) / f"gateway{k}.ready.json", summary_file=Path(WORK_DIR) / f"gateway{k}.summary.json",
             wind=scenario.wind,
         ))  # fmt: skip
     return out
 
 
-#: the processes' stop grace: a base, plus the time to turn each telemetry row they hold into CSV
-#: text at the end (about 13 µs per row measured; 40 µs allowed for a loaded machine)
+#: the processes' stop grace: a base, plus an allowance per telemetry row flown for closing their
+#: files (they only flush their spools now, well under 1 µs a row; 5 µs allowed for a loaded machine)
 STOP_GRACE = 10.0
-_GRACE_PER_ROW = 40e-6
+_GRACE_PER_ROW = 5e-6
 
 
 def stop_grace(scenario: Scenario, flown: float) -> float:
@@ -213,6 +214,7 @@ def run_scenario(
     folder_name: str | None = None,
     write_results: bool = True,
     ground_links: bool = False,
+    figures: bool = True,
 ) -> RunResult:
     """Fly ``scenario`` and write its results folder under ``out``; see the module docstring.
 
@@ -234,11 +236,13 @@ def run_scenario(
     folder_name : str, optional
         Exact name of the results folder under ``out`` (default: scenario name and time).
     write_results : bool
-        Merge telemetry and write metrics, figures and report (False: raw files and
-        ``timing.json`` only, for benchmarks).
+        Merge telemetry and write logs, metrics, figures and reports (False: the telemetry
+        spools in ``.run/`` and ``timing.json`` only, for benchmarks).
     ground_links : bool
         Give every team vehicle its PX4-style ground-station link (UDP 18570 + i → 14550, and
         the offboard ports; all moved by the offset): ground stations see the team fly.
+    figures : bool
+        Draw the figures and the animation (False: none; ``quadcosim report RUN`` draws them later).
 
     Returns
     -------
@@ -268,7 +272,7 @@ def run_scenario(
         _launch(flight, gw_files)
         t_fly = time.monotonic()
         if progress:
-            from quadcosim.run.progress import ProgressBar
+            from quadcosim.flight.progress import ProgressBar
 
             flight.bar = ProgressBar(sc.duration, label=f"{sc.name} ({sc.controller})")
             if sc.mode == "realtime":
@@ -284,18 +288,22 @@ def run_scenario(
     finally:
         if flight.keys is not None:
             flight.keys.close()
-        wall = time.monotonic() - t_fly
+        t_flown = time.monotonic()
+        wall = t_flown - t_fly
         # a second Ctrl-C or a SIGTERM must not leave processes behind or the folder half written
         _ignore_signals()
         stop_all(flight.procs, stop_grace(flight.scenario, float(flight.last.get("t", flight.scenario.duration))))
         if unexpected:
             _restore_signals(previous)
         if flight.bar is not None:
-            flight.bar.finish(float(flight.last.get("t", 0.0)))
+            st = read_json(flight.status_file)
+            sim_t, flight_wall = _flight_figures(st, flight.last, wall, "done" if st.get("phase") == "done" else "")
+            flight.bar.finish(sim_t, sim_t / flight_wall if flight_wall > 0 else None)
     try:
         if error is not None:
             status = "failed"
-        return _finish(flight, status, error, write_results, wall, time.monotonic() - t_start, len(gw_files))
+        return _finish(flight, status, error, write_results and figures, write_results, wall,
+                       (t_start, t_flown), len(gw_files))  # fmt: skip
     finally:
         _restore_signals(previous)
 
@@ -337,7 +345,7 @@ def _make_folder(out: Path, folder_name: str | None, sc: Scenario) -> Path:
         folder = out / folder_name
         if folder.exists():
             raise ValueError(f"results folder {folder} exists already; choose another name or remove it")
-        for sub in (layout.TELEMETRY_DIR, layout.MAVLINK_DIR, layout.RAW_DIR, layout.FIGURES_DIR):
+        for sub in layout.RESULT_DIRS:
             (folder / sub).mkdir(parents=True)
     else:
         folder = layout.create_run_folder(out, sc.name)
@@ -366,7 +374,7 @@ def _write_configs(flight: _Flight, offset: int, gateway_processes: int, ground_
         gw_files.append(path)
     run_cfg = RunConfig(
         scenario=layout.SCENARIO_FILE, port_offset=offset, traffic_port=traffic_port(offset),
-        controller=sc.controller, raw_dir=layout.RAW_DIR, status_file=f"{WORK_DIR}/status.json",
+        controller=sc.controller, spool_dir=WORK_DIR, status_file=f"{WORK_DIR}/status.json",
         frame_timeout=GIVE_UP_AFTER if sc.mode == "lockstep" else 3600.0, ground_links=ground_links,
         spin_wait=spin, pilot_spin_wait=pilot_spin,
     )  # fmt: skip
@@ -390,37 +398,52 @@ def _launch(flight: _Flight, gw_files: Sequence[Path]) -> None:
                                           ["-m", "quadcosim.controller.autopilot.obstacle_pilots", "--config", run_toml]))
 
 
-def _finish(flight: _Flight, status: str, error: str | None, write_results: bool, wall: float, total: float,
-            n_gateways: int) -> RunResult:  # fmt: skip
+def _finish(flight: _Flight, status: str, error: str | None, figures: bool, write_results: bool, wall: float,
+            clock: tuple[float, float], n_gateways: int) -> RunResult:  # fmt: skip
     """After the processes have stopped: the results (also of a partial flight), ``timing.json``,
     the work folder removed after a good run; raises RunError for a failed one."""
     sc, folder = flight.scenario, flight.folder
     st = read_json(flight.status_file)
-    last = flight.last
-    sim_t = float(st.get("t", 0.0)) if st.get("phase") == "done" else float(last.get("t", st.get("t", 0.0)) or 0.0)
+    sim_t, flight_wall = _flight_figures(st, flight.last, wall, status)
     report = None
+    t_results = time.monotonic()
     try:
         if write_results:
             report = finish.finish_run(folder, [(i + 1, v.name) for i, v in enumerate(sc.vehicles)],
-                                       status="failed" if error is not None else status)
+                                       status="failed" if error is not None else status, figures=figures)
     except Exception as exc:  # noqa: BLE001 - partial data must not hide the run's own error
         log.error("writing the results of %s failed: %s", folder, exc)
         if error is None and status == "done":
             error = f"the flight finished but its results could not be written: {exc}"
             status = "failed"
-    timing = _timing(sc, st, wall, sim_t, flight.procs, n_gateways, total)
-    # The real-time factor is that of the flight: from the controller's first exchange to its
-    # last answer (as a simulator's is measured while it runs). Starting the processes,
-    # connecting and writing the files are apart: process_wall_time_s (from starting the
-    # controller process to its exit) and total_wall_time_s (the whole command).
-    team = st.get("timing", {}).get("wall") if isinstance(st.get("timing"), dict) else None
-    flight_wall = float(team) if isinstance(team, (int, float)) and team > 0 and status == "done" else wall
+    done = time.monotonic()
+    timing = _timing(sc, st, wall, sim_t, flight.procs, n_gateways, done - clock[0])
+    # the end of a run as a user waits for it: the processes closing their files, then the results
+    timing["stop_wall_time_s"] = t_results - clock[1]
+    timing["results_wall_time_s"] = done - t_results
     layout.write_timing(folder, wall_time_s=flight_wall, sim_time_s=sim_t, process_wall_time_s=wall, **timing)
-    if status == "done":
+    if status == "done" and write_results:
         shutil.rmtree(flight.work, ignore_errors=True)
     if error is not None:
         raise RunError(f"{error}\npartial results (t = {sim_t:.2f} s of {sc.duration:g} s flown) are in {folder}", folder)
     return RunResult(folder, read_json(folder / layout.TIMING_FILE), status, report)
+
+
+def _flight_figures(st: dict, last: dict, wall: float, status: str) -> tuple[float, float]:
+    """Simulated time flown [s] and the flight's wall time [s], as ``timing.json`` and the
+    progress bar's last line give them.
+
+    The real-time factor is that of the flight: from the controller's first exchange to its
+    last answer (as a simulator's is measured while it runs), from the controller's final
+    status; for a flight that did not end as planned, the processes' wall time. Starting the
+    processes, connecting and writing the files are apart: ``process_wall_time_s`` (from
+    starting the controller process to its exit) and ``total_wall_time_s`` (the whole command).
+    """
+    done = st.get("phase") == "done"
+    sim_t = float(st.get("t", 0.0)) if done else float(last.get("t", st.get("t", 0.0)) or 0.0)
+    team = st.get("timing", {}).get("wall") if isinstance(st.get("timing"), dict) else None
+    flight_wall = float(team) if isinstance(team, (int, float)) and team > 0 and status == "done" else wall
+    return sim_t, flight_wall
 
 
 def _on_term(signum, frame):  # noqa: ARG001
@@ -490,8 +513,10 @@ def _supervise(flight: _Flight) -> str | None:
 def _timing(sc: Scenario, st: dict, wall: float, sim_t: float, procs: Sequence[Proc], n_gw: int, total: float) -> dict:
     team = st.get("timing", {}) if isinstance(st.get("timing"), dict) else {}
     rss = {p.name: round(p.peak_rss_kb / 1024.0, 1) for p in procs}
+    rss["runner"] = round(_own_peak_rss_kb() / 1024.0, 1)
     n = len(sc.vehicles)
     steps = int(team.get("steps", 0))
+    flying = sum(v for k, v in rss.items() if k != "runner")
     return {
         "steps": steps,
         "n_vehicles": n,
@@ -499,11 +524,20 @@ def _timing(sc: Scenario, st: dict, wall: float, sim_t: float, procs: Sequence[P
         "per_step_us": (1e6 * wall / steps) if steps else None,
         "controller": team,
         "peak_rss_mb": rss,
-        "rss_mb_per_vehicle": round(sum(rss.values()) / n, 1) if n else None,
+        "rss_mb_per_vehicle": round(flying / n, 1) if n else None,
         "total_wall_time_s": total,
         # the obstacles' traffic as the team received it (forged reports dropped, re-requests)
         "traffic": st.get("traffic", {}),
     }
+
+
+def _own_peak_rss_kb() -> float:
+    """This process's peak resident set size [kB] (Linux reports kB, macOS bytes)."""
+    import resource
+    import sys
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 1024.0 if sys.platform == "darwin" else float(peak)
 
 
 def run_compare(scenario: Scenario | str | Path, out: str | Path = "results", **kwargs) -> tuple[list[RunResult], Path]:

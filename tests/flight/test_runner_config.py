@@ -7,8 +7,8 @@ import io
 import pytest
 
 from quadcosim.gateway.config import dump_config, load_config
-from quadcosim.run.progress import ProgressBar
-from quadcosim.run.runner import gateway_configs, resolve_offset, traffic_port
+from quadcosim.flight.progress import ProgressBar
+from quadcosim.flight.runner import gateway_configs, resolve_offset, traffic_port
 from quadcosim.core.schema.scenario import load_scenario
 
 
@@ -29,7 +29,7 @@ def test_every_shipped_scenario_gives_valid_gateway_configs(name, scenarios_dir,
         assert c.mode == "lockstep" and c.port_offset == 1000 and c.end_time == sc.duration and c.dt == sc.dt
         assert c.epoch_usec == round(sc.epoch_unix * 1e6)
     for v, s in zip(vehicles, sc.vehicles):
-        assert str(v.telemetry) == f"raw/{v.sysid}_{s.name}.plant.csv"
+        assert str(v.telemetry) == f".run/{v.sysid}_{s.name}.plant.spool"
         assert str(v.tlog) == f"mavlink/{v.sysid}_{s.name}.tlog"
 
 
@@ -82,12 +82,32 @@ def test_progress_speed_is_the_flights_not_the_start_ups():
     assert speed > 5.0
 
 
+def test_progress_speed_follows_a_speed_change_and_the_final_line_shows_the_flights():
+    out = io.StringIO()
+    bar = ProgressBar(100.0, stream=out, width=10, plain_every=0.0)
+    wall, sim = 0.0, 0.0
+    for _ in range(100):  # 10 s at x1
+        wall, sim = wall + 0.1, sim + 0.1
+        bar.speed(sim, wall)
+    assert bar.speed(sim, wall) == pytest.approx(1.0)
+    for _ in range(30):  # the user doubled the speed 3 s ago
+        wall, sim = wall + 0.1, sim + 0.2
+        last = bar.speed(sim, wall)
+    assert last == pytest.approx(2.0)  # the mean since the start would still say ~x1.2
+    for _ in range(30):  # paused
+        wall += 0.1
+        last = bar.speed(sim, wall)
+    assert last == 0.0
+    bar.finish(sim, speed=1.23)
+    assert "x   1.2 real time" in out.getvalue().splitlines()[-1]
+
+
 def test_the_stop_grace_grows_with_what_the_processes_have_to_write(scenarios_dir):
     from quadcosim.core.schema.scenario import load_scenario, replace_in
-    from quadcosim.run.runner import STOP_GRACE, stop_grace
+    from quadcosim.flight.runner import STOP_GRACE, stop_grace
 
     sc = load_scenario(scenarios_dir / "paper_scenario1.toml")
     assert stop_grace(sc, 0.0) == STOP_GRACE
     long = replace_in(sc, duration=1500.0)
-    # 1500 s at 250 Hz for 3 vehicles: 1.1 million rows to format at the end
-    assert stop_grace(long, 1500.0) > 4 * stop_grace(sc, 60.0) > STOP_GRACE
+    # 1500 s at 250 Hz for 3 vehicles: 1.1 million rows their spools flush at the end
+    assert stop_grace(long, 1500.0) > stop_grace(sc, 60.0) > STOP_GRACE
