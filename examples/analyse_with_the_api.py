@@ -40,8 +40,9 @@ def run(duration: float | None = None, out: str | Path = "results", figures: boo
         ``peak_pitch_control_N`` per inner loop, and ``exported`` (the CSV files written).
     """
     scenario = quadcosim.load_scenario(SCENARIO)
-    if duration is not None:
-        scenario = quadcosim.replace_in(scenario, duration=float(duration))
+    if duration is not None:  # a shorter flight keeps the disturbances that fall within it
+        kept = [d for d in scenario.disturbances if d.time < duration]
+        scenario = quadcosim.replace_in(scenario, duration=float(duration), disturbances=kept)
     hybrid = quadcosim.run(scenario, out=out, controller="anfis", figures=figures)
     baseline = quadcosim.run(scenario, out=out, controller="backstepping", figures=figures)
 

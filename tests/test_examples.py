@@ -85,7 +85,7 @@ def test_compare_inner_loops(tmp_path):
 
 
 def test_analyse_with_the_api(tmp_path):
-    got = load("analyse_with_the_api").run(duration=3.0, out=tmp_path)
+    got = load("analyse_with_the_api").run(duration=3.0, out=tmp_path)  # before the first disturbance
     hybrid, baseline = got["runs"]
     assert hybrid.status == baseline.status == "done"
     assert hybrid.scenario.controller == "anfis" and baseline.scenario.controller == "backstepping"

@@ -351,6 +351,10 @@ def test_a_lost_broadcast_is_asked_for_and_sent_again(traffic):
         server.start()
         tracks = rx.tracks_at(100_000, wait=10.0)
         assert tracks["slow_uav"][1][0] == pytest.approx(30.0, abs=0.012)
+        # the pilot counts its re-send once sendto returns: the team may have it a moment before
+        deadline = time.monotonic() + 2.0
+        while pilots[4].resent < 1 and time.monotonic() < deadline:
+            time.sleep(0.005)
         assert rx.requests >= 1 and pilots[4].resent >= 1 and rx.forged == 0
     finally:
         stop.set()
