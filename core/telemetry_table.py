@@ -35,6 +35,16 @@ def _pa():
     return pa
 
 
+def _string_array(values: Sequence[str]):
+    """A pyarrow string array of ``values``, built from its buffers: converting a Python list
+    makes pyarrow import pandas, a third of a second the runner has no other use for."""
+    pa = _pa()
+    data = [v.encode("utf-8") for v in values]
+    offsets = np.zeros(len(data) + 1, dtype=np.int32)
+    np.cumsum([len(d) for d in data], out=offsets[1:])
+    return pa.Array.from_buffers(pa.string(), len(data), [None, pa.py_buffer(offsets.tobytes()), pa.py_buffer(b"".join(data))])
+
+
 def table_schema(columns: Sequence[str], labels: Mapping[int, Sequence[str]] | None = None,
                  metadata: Mapping[str, str] | None = None):  # fmt: skip
     """The pyarrow schema of a telemetry table: float64 columns, dictionary strings for the
@@ -72,7 +82,7 @@ class TableWriter:
             self._tmp, self.schema, compression=COMPRESSION, use_dictionary=[self.columns[k] for k in self.labels],
             use_byte_stream_split=floats, write_statistics=True,
         )  # fmt: skip
-        self._dicts = {k: _pa().array(v, type=_pa().string()) for k, v in self.labels.items()}
+        self._dicts = {k: _string_array(v) for k, v in self.labels.items()}
         self.rows = 0
 
     def write(self, block: np.ndarray) -> None:

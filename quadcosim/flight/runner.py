@@ -383,14 +383,19 @@ def _write_configs(flight: _Flight, offset: int, gateway_processes: int, ground_
 
 
 def _launch(flight: _Flight, gw_files: Sequence[Path]) -> None:
-    """Start the gateways, wait until they listen, then the controller and the obstacle pilots."""
+    """Start the gateways and the controller, wait until the gateways listen, then start the
+    obstacle pilots.
+
+    The controller starts with the gateways, not after them: its HIL clients retry until their
+    gateway listens, so both processes' start-ups (interpreter, imports, the FMU) overlap.
+    """
     realtime = flight.scenario.mode == "realtime"
     for k, path in enumerate(gw_files):
         flight.gateways.append(flight.start(f"gateway{k}", _gateway_command(path.relative_to(flight.folder), realtime),
                                             stdin=realtime))  # fmt: skip
-    wait_ready(flight.gateways, [flight.work / f"gateway{k}.ready.json" for k in range(len(gw_files))])
     run_toml = f"{WORK_DIR}/run.toml"
     flight.controller = flight.start("controller", ["-m", "quadcosim.controller.autopilot.team_flight", "--config", run_toml])
+    wait_ready(flight.gateways, [flight.work / f"gateway{k}.ready.json" for k in range(len(gw_files))])
     if flight.scenario.moving_obstacles:
         # the team must listen for broadcasts before the first one goes out
         wait_status(flight.controller, flight.status_file, ("connecting", "flying"))

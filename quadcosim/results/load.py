@@ -25,7 +25,10 @@ _TELEMETRY_NAME = re.compile(r"^(?P<sysid>\d+)_(?P<name>.+)\.(?P<kind>parquet|cs
 
 
 class Columns(Mapping):
-    """The numeric (or the text) columns of one telemetry file, each read on first access and kept."""
+    """The numeric (or the text) columns of one telemetry file, read on first access and kept.
+
+    The first access reads every column of its kind at once: one pass over the file costs
+    less than many, and a reader that needs one column of a vehicle needs most of them."""
 
     def __init__(self, path: Path, names: tuple[str, ...]) -> None:
         self.path = path
@@ -36,7 +39,7 @@ class Columns(Mapping):
         if name not in self._cache:
             if name not in self._names:
                 raise KeyError(name)
-            self._cache[name] = read_columns(self.path, [name])[name]
+            self._cache.update(read_columns(self.path, [n for n in self._names if n not in self._cache]))
         return self._cache[name]
 
     def __iter__(self) -> Iterator[str]:

@@ -20,6 +20,8 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import os
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -240,7 +242,7 @@ def merge_run(folder: str | Path, vehicles: Sequence[tuple[int, str]]) -> dict[s
         warning (e.g. a run stopped before it flew); a vehicle already merged is left as it is.
     """
     folder = Path(folder)
-    stats: dict[str, MergeStats] = {}
+    jobs = []
     for sysid, name in sorted(vehicles):
         plant = plant_part_path(folder, sysid, name)
         out = telemetry_path(folder, sysid, name)
@@ -248,11 +250,19 @@ def merge_run(folder: str | Path, vehicles: Sequence[tuple[int, str]]) -> dict[s
             if not out.exists():
                 log.warning("no plant rows for vehicle %s (%s); it has no telemetry", name, plant)
             continue
+        jobs.append((sysid, name, plant, out))
+
+    def merge(job: tuple[int, str, Path, Path]) -> MergeStats:
+        sysid, name, plant, out = job
         try:
-            stats[vehicle_stem(sysid, name)] = merge_telemetry(
-                plant, control_part_path(folder, sysid, name), out, {"sysid": str(sysid), "vehicle": name})
+            return merge_telemetry(plant, control_part_path(folder, sysid, name), out, {"sysid": str(sysid), "vehicle": name})
         except (ValueError, OSError) as exc:
             raise ResultsError(f"cannot merge the telemetry of {name}: {exc}") from exc
+
+    # one vehicle per thread: Parquet's encoding and compression run outside the GIL
+    with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+        done = list(pool.map(merge, jobs))
+    stats = {vehicle_stem(sysid, name): s for (sysid, name, _, _), s in zip(jobs, done)}
     write_units(folder / TELEMETRY_DIR)
     return stats
 
@@ -326,10 +336,22 @@ def read_columns(path: str | Path, columns: Sequence[str]) -> dict[str, np.ndarr
     for name in columns:
         col = table.column(name)
         if _is_text(col.type):
-            out[name] = tuple("" if v is None else v for v in col.to_pylist())
+            out[name] = _texts(col)
         else:
             out[name] = col.to_numpy().astype(np.float64, copy=False)
     return out
+
+
+def _texts(col) -> tuple[str, ...]:
+    """A text column's values ("" for none); a dictionary column through its codes, not row by row."""
+    import pyarrow as pa
+
+    if not pa.types.is_dictionary(col.type):
+        return tuple("" if v is None else v for v in col.to_pylist())
+    col = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+    labels = np.array([*col.dictionary.to_pylist(), ""], dtype=object)
+    codes = col.indices.fill_null(len(labels) - 1).to_numpy(zero_copy_only=False)
+    return tuple(labels[codes].tolist())
 
 
 def _is_text(kind) -> bool:
