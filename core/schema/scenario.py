@@ -462,6 +462,9 @@ class Results(SchemaModel):
     """Results folder settings."""
 
     decimation: Integer = integer(1, "Telemetry written every n-th control step", ge=1)
+    hil_tlog: Bool = key(True, "Write each vehicle's HIL link as mavlink/<sysid>_<name>.tlog (every message between "
+                               "gateway and autopilot: about 8 MB per vehicle and simulated minute with ground "
+                               "truth); false: none (the ground-station tlog, the ULog and the telemetry stay)")
 
 
 class Scenario(SchemaModel):

@@ -108,7 +108,7 @@ def _vehicle_config(scenario: Scenario, index: int) -> VehicleConfig:
         sensors=SensorConfig(noise=scenario.sensors.noise), wind=scenario.wind,
         disturbances=tuple(d.event() for d in scenario.disturbances if d.vehicle == v.name),
         telemetry=layout.plant_part_path(".", sysid, v.name),
-        tlog=layout.tlog_path(".", sysid, v.name),
+        tlog=layout.tlog_path(".", sysid, v.name) if scenario.results.hil_tlog else None,
         telemetry_every=scenario.results.decimation,
     )  # fmt: skip
 

@@ -111,3 +111,13 @@ def test_the_stop_grace_grows_with_what_the_processes_have_to_write(scenarios_di
     long = replace_in(sc, duration=1500.0)
     # 1500 s at 250 Hz for 3 vehicles: 1.1 million rows their spools flush at the end
     assert stop_grace(long, 1500.0) > stop_grace(sc, 60.0) > STOP_GRACE
+
+
+def test_a_scenario_can_leave_out_the_hil_tlog(scenarios_dir):
+    from quadcosim.core.schema.scenario import load_scenario, replace_in
+    from quadcosim.core.schema.scenario import Results
+
+    sc = load_scenario(scenarios_dir / "paper_scenario1.toml")
+    assert all(v.tlog is not None for c in gateway_configs(sc, 0) for v in c.vehicles)
+    quiet = replace_in(sc, results=Results(hil_tlog=False))
+    assert all(v.tlog is None and v.telemetry is not None for c in gateway_configs(quiet, 0) for v in c.vehicles)
