@@ -271,6 +271,8 @@ def run_scenario(
     try:
         _launch(flight, gw_files)
         t_fly = time.monotonic()
+        if write_results:
+            _preload_results(figures)
         if progress:
             from quadcosim.flight.progress import ProgressBar
 
@@ -449,6 +451,30 @@ def _flight_figures(st: dict, last: dict, wall: float, status: str) -> tuple[flo
     team = st.get("timing", {}).get("wall") if isinstance(st.get("timing"), dict) else None
     flight_wall = float(team) if isinstance(team, (int, float)) and team > 0 and status == "done" else wall
     return sim_t, flight_wall
+
+
+#: what writing the results imports: loaded while the run flies, not after it
+_RESULT_MODULES = ("pyarrow.parquet", "quadcosim.results.finish", "quadcosim.results.metrics",
+                   "quadcosim.results.gcs_tlog", "quadcosim.results.ulog", "quadcosim.results.report")
+_FIGURE_MODULES = ("quadcosim.results.figures", "quadcosim.results.animation")
+
+
+def _preload_results(figures: bool) -> None:
+    """Import the results' modules on a background thread while the run flies: the runner only
+    watches then, and in lockstep the flying processes leave a core idle while they wait for
+    each other, so the half second of imports leaves the end of the run."""
+    import importlib
+
+    names = _RESULT_MODULES + (_FIGURE_MODULES if figures else ())
+
+    def load() -> None:
+        for name in names:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001 - the results step imports it again and reports
+                return
+
+    threading.Thread(target=load, name="preload-results", daemon=True).start()
 
 
 def _on_term(signum, frame):  # noqa: ARG001
