@@ -15,6 +15,14 @@ DO_SET_MODE (176)                      p1 base mode with CUSTOM_MODE_ENABLED, p2
                                        mode, p3 PX4 sub mode (see px4_modes); AUTO.LAND,
                                        AUTO.RTL, AUTO.TAKEOFF go to land / RTL / takeoff
 MISSION_START (300)                    p1 first item (optional)
+DO_LAND_START (189)                    fly the mission from its DO_LAND_START item (AUTO.MISSION);
+                                       CANCELLED when it has none (PX4)
+DO_CHANGE_SPEED (178)                  p2 ground speed [m/s] of automatic flight; <= 0
+                                       back to MPC_XY_CRUISE (PX4 does not tell p1's speed
+                                       types apart for a multicopter, neither does this)
+DO_SET_HOME (179)                      p1 1: home here; 0: p5/p6 (x/y) latitude and
+                                       longitude, p7 (z) altitude AMSL (above home in
+                                       GLOBAL_RELATIVE_ALT frames)
 DO_SET_MISSION_CURRENT (224)           p1 item index
 DO_REPOSITION (192)                    p1 ground speed [m/s] (−1 or NaN: keep), p2 flags
                                        (RELATIVE_YAW: p4 from the present heading), p4 yaw
@@ -213,6 +221,25 @@ def _reposition(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> 
     return v.reposition(np.array(target), yaw, speed if math.isfinite(speed) and speed > 0 else math.nan)
 
 
+def _change_speed(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    speed = req.params[1]
+    return v.change_speed(float(speed) if math.isfinite(speed) and speed > 0 else math.nan)
+
+
+def _set_home(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
+    if req.params[0] == 1.0:
+        return v.set_home(None)
+    if req.frame is not None and req.frame not in GLOBAL_CMD_FRAMES:
+        return Outcome.denied(f"set home: frame {req.frame} unsupported; use GLOBAL_INT")
+    lat, lon, alt = req.params[4], req.params[5], req.params[6]
+    if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
+        return Outcome.denied("set home: give latitude, longitude and altitude (or param1 = 1: here)")
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return Outcome.denied(f"set home: latitude {lat} / longitude {lon} deg out of range")
+    amsl = alt + link.home_altitude() if req.frame in RELATIVE_CMD_FRAMES else alt
+    return v.set_home(geodetic_to_ned(lat, lon, amsl, link.origin()))
+
+
 def _shape(req: CommandRequest, v: VehicleCommands, link: LinkServices) -> Outcome:
     shape = _index(req.params[0], "formation shape (param1)")
     if shape not in FORMATION_SHAPES:
@@ -236,6 +263,9 @@ HANDLERS: dict[int, Handler] = {
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda r, v, link: v.return_to_launch(),
     mavlink.MAV_CMD_DO_SET_MODE: _set_mode,
     mavlink.MAV_CMD_MISSION_START: _mission_start,
+    mavlink.MAV_CMD_DO_LAND_START: lambda r, v, link: v.land_start(),
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
+    mavlink.MAV_CMD_DO_SET_HOME: _set_home,
     mavlink.MAV_CMD_DO_REPOSITION: _reposition,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: lambda r, v, link: v.mission_set_current(_index(r.params[0], "item (param1)")),
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: lambda r, v, link: link.set_message_interval(_msg_id(r.params[0]), r.params[1]),

@@ -13,7 +13,14 @@ Decisions (PX4 semantics where the team allows them):
 
 - **The team is armed as one.** Arming the leader arms every vehicle; a disarmed vehicle's
   rotors stop. Disarm is refused in flight unless forced (param2 = 21196). After a landing the
-  leader disarms, and each follower disarms once it rests on the ground.
+  leader disarms (``COM_DISARM_LAND`` after its touch-down), and each follower disarms once it
+  rests on the ground. Each vehicle armed on the ground takes its home where it is (PX4's home
+  on arming).
+- **One set of PX4 parameters for the team** (:class:`~.flight_settings.FlightSettings`, shown by
+  every vehicle's link): the leader's mode logic acts on them and each step the planner's
+  limits of a commanded leader follow them (``MPC_XY_CRUISE``, ``MPC_XY_VEL_MAX``,
+  ``MPC_Z_VEL_MAX_UP`` / ``_DN``, ``MPC_ACC_HOR``; a landing descends at ``MPC_LAND_SPEED``),
+  never above the scenario's ``path.velocity_limit``.
 - **Followers refuse flight commands** (arm, disarm, take-off, land, RTL, modes, reposition,
   offboard, joystick, missions) with ``MAV_RESULT_DENIED`` and the reason in ``STATUSTEXT``: a follower's
   flight is its slot about the leader. Arming a follower of an armed team is accepted (it
@@ -36,6 +43,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadcosim.controller.groundstation.commanded import CommandedVehicle
+from quadcosim.controller.groundstation.flight_settings import FlightSettings
 from quadcosim.controller.groundstation.geodesy import ned_to_geodetic
 from quadcosim.controller.groundstation.mission import RawItem, to_mission_item
 from quadcosim.controller.groundstation.params import Parameter, ParamKind
@@ -63,15 +71,28 @@ class TeamCommander:
         self.leader = planner.leader
         self.n = len(planner.team)
         self.homes = [np.array([v.position[0], v.position[1], 0.0]) for v in scenario.team]
+        self.home_yaws = [float(v.yaw) for v in scenario.team]
+        #: ground height under each vehicle (NED z [m]); homes move, the ground does not
+        self.grounds = [float(h[2]) for h in self.homes]
+        limit = float(planner.limit)
+        self.settings = FlightSettings(
+            xy_cruise=float(planner.command_speed), xy_vel_max=limit, xy_limit=limit, z_limit=limit,
+            z_vel_max_up=float(planner.command_climb), z_vel_max_dn=float(planner.command_descent),
+            acc_hor=float(planner.command_accel))
         start = np.array(scenario.team[self.leader].position, dtype=float)
         on_ground = scenario.start == "ground"
         self.pilot = CommandedVehicle(self.homes[self.leader], leader=True, on_ground=on_ground, position=start,
-                                      manual_speed=planner.command_speed)
+                                      manual_speed=planner.command_speed, settings=self.settings)
+        self.pilot.home_yaw = self.home_yaws[self.leader]
         self.pilot.armed = True  # the process arms every vehicle at its first answer
         self.t = 0.0
         self.positions = [np.array(v.position, dtype=float) for v in scenario.team]
         self.velocities = [np.zeros(3) for _ in scenario.team]
+        self.headings = [float(v.yaw) for v in scenario.team]
         self._disarm_followers = False
+        #: ground speed of automatic flight asked by a mission, reposition or DO_CHANGE_SPEED [m/s]
+        #: (None: MPC_XY_CRUISE)
+        self.speed_override: float | None = None
         #: the leader's mission is the scenario's path (no ground station has replaced it)
         self.path_mission = False
 
@@ -83,12 +104,14 @@ class TeamCommander:
 
     def _on_ground(self, i: int) -> bool:
         p, v = self.positions[i], self.velocities[i]
-        return p[2] > self.homes[i][2] - GROUND_HEIGHT and abs(v[2]) < GROUND_SPEED
+        return p[2] > self.grounds[i] - GROUND_HEIGHT and abs(v[2]) < GROUND_SPEED
 
-    def step(self, i: int, t: float, position: np.ndarray, velocity: np.ndarray) -> None:
-        """Vehicle ``i``'s state at simulation time ``t`` [s]; for the leader, run its mode logic."""
+    def step(self, i: int, t: float, position: np.ndarray, velocity: np.ndarray, heading: float | None = None) -> None:
+        """Vehicle ``i``'s state at simulation time ``t`` [s] (NED, heading ψ [rad]); for the leader, run its mode logic."""
         self.positions[i] = position
         self.velocities[i] = velocity
+        if heading is not None:
+            self.headings[i] = float(heading)
         if i != self.leader:
             if self._disarm_followers and self.planner.armed[i] and self._on_ground(i):
                 self.planner.set_armed(False, i)
@@ -99,17 +122,31 @@ class TeamCommander:
             pilot.position, pilot.velocity = position.copy(), velocity.copy()
             pilot.landed = LandedState.ON_GROUND if self._on_ground(i) else LandedState.IN_AIR
             pilot.target = position.copy()
+            pilot.heading = pilot.yaw_setpoint = self.headings[i]
             return
         was_armed = pilot.armed
-        pilot.update(t, position, velocity)
+        pilot.update(t, position, velocity, self.headings[i])
         if self.planner.armed[i]:
-            self.planner.set_leader_target(t, pilot.target, pilot.yaw)
+            self.planner.set_leader_target(t, pilot.setpoint, pilot.yaw_setpoint)
         if was_armed and not pilot.armed:  # landed: the leader disarms, the followers when down
             self.planner.set_armed(False, i)
             self._disarm_followers = True
-        if pilot.cruise_speed is not None and math.isfinite(pilot.cruise_speed) and pilot.cruise_speed > 0:
-            self.planner.command_speed = min(float(pilot.cruise_speed), self.planner.limit)
+        self._apply_limits()
+
+    def _apply_limits(self) -> None:
+        """The planner's limits of the commanded leader from the PX4 parameters and the pilot's requests."""
+        pilot, s, planner = self.pilot, self.settings, self.planner
+        if pilot.cruise_speed is not None:
+            asked = pilot.cruise_speed
+            self.speed_override = float(asked) if math.isfinite(asked) and asked > 0 else None
             pilot.cruise_speed = None
+        speed = s.xy_cruise if self.speed_override is None else self.speed_override
+        limit = float(planner.limit)
+        planner.command_speed = min(speed, s.xy_vel_max, limit)
+        planner.command_climb = min(s.z_vel_max_up, limit)
+        descent = s.z_vel_max_dn if pilot.descent_limit is None else min(s.z_vel_max_dn, pilot.descent_limit)
+        planner.command_descent = min(descent, limit)
+        planner.command_accel = s.acc_hor
 
     def _command(self) -> None:
         """A ground station takes the leader: hold where its reference is until told more."""
@@ -128,7 +165,12 @@ class TeamCommander:
             landed = int(self.pilot.landed)
         else:
             landed = int(LandedState.ON_GROUND if (not armed or self._on_ground(i)) else LandedState.IN_AIR)
-        fields = dict(armed=armed, main_mode=main, sub_mode=sub, landed_state=landed, home_ned=self.homes[i])
+        home, home_yaw = self.homes[i], self.home_yaws[i]
+        fields = dict(armed=armed, main_mode=main, sub_mode=sub, landed_state=landed)
+        if i == self.leader:
+            home, home_yaw = self.pilot.home, self.pilot.home_yaw
+            fields["notices"], self.pilot.notices = tuple(self.pilot.notices), []
+        fields.update(home_ned=home, home_yaw=home_yaw)
         if i == self.leader and self.commanded:
             fields.update(mission_current=self.pilot.mission_current, mission_reached=self.pilot.mission_reached)
         return fields
@@ -167,6 +209,11 @@ class LeaderCommands:
         self.team = team
         self.pilot = team.pilot
 
+    @property
+    def settings(self) -> FlightSettings:
+        """The team's PX4 parameters (its links show them)."""
+        return self.team.settings
+
     def arm(self, force: bool) -> Outcome:
         team = self.team
         if self.pilot.armed and all(team.planner.armed):
@@ -174,9 +221,15 @@ class LeaderCommands:
         team._command()
         team.pilot._hold()
         team.planner.set_leader_target(team.t, team.positions[team.leader])
+        was_armed = list(team.planner.armed)
         team.planner.set_armed(True)
         team._disarm_followers = False
-        return self.pilot.arm(force)
+        for i in range(team.n):
+            if not was_armed[i] and team._on_ground(i):  # PX4's home on arming
+                team.homes[i], team.home_yaws[i] = team.positions[i].copy(), team.headings[i]
+        outcome = self.pilot.arm(force)
+        team.homes[team.leader], team.home_yaws[team.leader] = self.pilot.home.copy(), self.pilot.home_yaw
+        return outcome
 
     def disarm(self, force: bool) -> Outcome:
         team = self.team
@@ -198,7 +251,7 @@ class LeaderCommands:
         if outcome.accepted:
             if not team.commanded:
                 team.planner.hold(team.t)
-            team.planner.set_leader_target(team.t, self.pilot.target, self.pilot.yaw)
+            team.planner.set_leader_target(team.t, self.pilot.setpoint, self.pilot.yaw_setpoint)
         else:
             self.pilot.main, self.pilot.sub, self.pilot.target = main, sub, target
         return outcome
@@ -233,7 +286,9 @@ class LeaderCommands:
     def offboard_setpoint(self, setpoint: OffboardSetpoint) -> Outcome:
         outcome = self.pilot.offboard_setpoint(setpoint)
         if outcome.accepted and self.team.commanded and self.pilot.main == MainMode.OFFBOARD:
-            self.team.planner.set_leader_target(self.team.t, self.pilot.target, self.pilot.yaw)
+            if setpoint.yaw is not None:
+                self.pilot.yaw_setpoint = setpoint.yaw
+            self.team.planner.set_leader_target(self.team.t, self.pilot.setpoint, self.pilot.yaw_setpoint)
         return outcome
 
     def manual_input(self, manual: ManualInput | None) -> Outcome:
@@ -249,6 +304,21 @@ class LeaderCommands:
 
     def mission_set_current(self, seq: int) -> Outcome:
         return self.pilot.mission_set_current(seq)
+
+    def land_start(self) -> Outcome:
+        if self.team.path_mission:
+            return Outcome.cancelled("planned mission landing not available")
+        return self._via_pilot(self.pilot.land_start)
+
+    def change_speed(self, speed: float) -> Outcome:
+        return self.pilot.change_speed(speed)
+
+    def set_home(self, position: np.ndarray | None) -> Outcome:
+        outcome = self.pilot.set_home(position)
+        if outcome.accepted:
+            team = self.team
+            team.homes[team.leader], team.home_yaws[team.leader] = self.pilot.home.copy(), self.pilot.home_yaw
+        return outcome
 
 
 class FollowerCommands:
@@ -287,10 +357,10 @@ class FollowerCommands:
 def team_parameters(planner, cascades) -> list[Parameter]:
     """Live parameters of the team (every vehicle's link shows the same table).
 
-    Formation (``FORM_SHAPE`` 0 triangle / 1 line, ``FORM_SPACING`` [m]), limits of a commanded
-    leader (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``, ``MPC_Z_VEL_MAX_DN`` [m/s], ``MPC_ACC_HOR``
-    [m/s²]) and the outer loop's gains of every vehicle (``POS_XY_C1`` … [1/s], ``POS_XY_VMAX``,
-    ``POS_Z_VMAX`` [m/s]).
+    Formation (``FORM_SHAPE`` 0 triangle / 1 line, ``FORM_SPACING`` [m]) and the outer loop's
+    gains of every vehicle (``POS_XY_C1`` … [1/s], ``POS_XY_VMAX``, ``POS_Z_VMAX`` [m/s]). The
+    PX4 parameters (speeds of a commanded leader, return, geofence, failsafes …) are the links'
+    own (:mod:`.px4_params`) over the team's :class:`~.flight_settings.FlightSettings`.
     """
 
     def shape_set(value: float) -> None:
@@ -303,25 +373,11 @@ def team_parameters(planner, cascades) -> list[Parameter]:
         if refused:
             raise ValueError(refused)
 
-    def attr(name: str):
-        def set_(value: float) -> None:
-            setattr(planner, name, float(value))
-
-        return set_
-
     rows = [
         Parameter("FORM_SHAPE", lambda: 1 if planner.shape == "line" else 0, shape_set, ParamKind.INT, 0, 1, "",
                   "formation shape: 0 triangle, 1 line"),
         Parameter("FORM_SPACING", lambda: planner.spacing, spacing_set, ParamKind.FLOAT, 1.0, 50.0, "m",
                   "formation spacing: slot distance from the leader (line: between vehicles)"),
-        Parameter("MPC_XY_VEL_MAX", lambda: planner.command_speed, attr("command_speed"), ParamKind.FLOAT,
-                  0.1, planner.limit, "m/s", "horizontal speed of a commanded leader"),
-        Parameter("MPC_Z_VEL_MAX_UP", lambda: planner.command_climb, attr("command_climb"), ParamKind.FLOAT,
-                  0.1, planner.limit, "m/s", "climb speed of a commanded leader"),
-        Parameter("MPC_Z_VEL_MAX_DN", lambda: planner.command_descent, attr("command_descent"), ParamKind.FLOAT,
-                  0.1, planner.limit, "m/s", "descent speed of a commanded leader"),
-        Parameter("MPC_ACC_HOR", lambda: planner.command_accel, attr("command_accel"), ParamKind.FLOAT,
-                  0.1, 5.0, "m/s^2", "acceleration of a commanded leader"),
     ]
     if cascades:
         def gain(axis: str, key: str):

@@ -74,6 +74,7 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
         preload_path_mission,
         team_parameters,
     )
+    from quadcosim.controller.groundstation.flight_settings import FlightSettings
     from quadcosim.controller.groundstation.link import GroundLink
     from quadcosim.controller.groundstation.px4_modes import AutoSubMode, MainMode
     from quadcosim.controller.groundstation.vehicle_api import (
@@ -92,13 +93,16 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
     rows = team_parameters(planner, cascades) if planner is not None else []
     links = []
     guard = ReplayGuard()  # one replay state for every channel of the team: a message is used once
+    # one set of PX4 parameters for the team: every vehicle's link shows (and sets) the same values
+    settings = team.settings if team is not None else FlightSettings()
     try:
         for i, _v in enumerate(scenario.team):
             if team is None:
                 commands = ScenarioCommands()
             else:
                 commands = team.leader_commands() if i == team.leader else team.follower_commands(i + 1)
-            link = GroundLink(i + 1, commands, offset, signing_key=key, require_signing=require, replay_guard=guard)
+            link = GroundLink(i + 1, commands, offset, signing_key=key, require_signing=require, replay_guard=guard,
+                              settings=settings)
             links.append(link)
             for row in rows:
                 link.register_param(row)
@@ -116,7 +120,7 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
 
     def hook(i: int, state: VehicleState, out: CascadeOutput, armed: bool, mode: str) -> None:
         if team is not None:
-            team.step(i, state.t, state.position, state.velocity)
+            team.step(i, state.t, state.position, state.velocity, float(state.euler[2]))
         now = time.monotonic()
         if now < next_io[i]:
             return  # the sockets are read at most every GROUND_IO_PERIOD of wall time
@@ -132,7 +136,7 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
             on_ground = mode == "takeoff" and state.position[2] > -0.05
             fields = dict(armed=armed, main_mode=int(MainMode.AUTO), sub_mode=int(AutoSubMode.MISSION),
                           landed_state=int(LandedState.ON_GROUND if on_ground else LandedState.IN_AIR),
-                          home_ned=starts[i])  # fmt: skip
+                          home_ned=starts[i], home_yaw=float(scenario.team[i].yaw))  # fmt: skip
             omega = out.omega
         link.publish(VehicleSnapshot(
             sysid=i + 1, t_sim=state.t, position=state.position, velocity=state.velocity, euler=state.euler,

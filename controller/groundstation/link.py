@@ -27,10 +27,28 @@ thread-safe)::
             link.publish(VehicleSnapshot(sysid=i + 1, t_sim=t, position=..., ...))
     link.close()
 
-Like PX4, a vehicle armed on the ground that does not take off within ``COM_DISARM_PRFLT``
-seconds (default 10, simulation time; <= 0 off) is disarmed, with a STATUSTEXT warning
-(:mod:`.gcs.auto_disarm`). Geofence and rally point lists are stored and returned, not
-enforced (:mod:`.gcs.mission`).
+The vehicle's PX4 parameters (:mod:`.px4_params`, over the :class:`.FlightSettings` it shares
+with the vehicle's mode logic) act as in PX4, and any change of a parameter, by whatever route
+(``PARAM_SET``, a command such as the formation shape, the vehicle itself), is broadcast as
+``PARAM_VALUE`` to every partner. What the link itself does, as PX4:
+
+- pre-flight disarm: armed on the ground without taking off for ``COM_DISARM_PRFLT`` seconds
+  (default 10, simulation time; <= 0 off) → disarm, with a STATUSTEXT warning (:mod:`.auto_disarm`);
+- home: ``HOME_POSITION`` is sent as soon as home moves (the vehicle sets it where it arms);
+- geofence: the uploaded fence (:mod:`.geofence`: inclusion / exclusion polygons and circles)
+  and ``GF_MAX_HOR_DIST`` / ``GF_MAX_VER_DIST`` are checked on every published state; a breach
+  of an armed vehicle in the air sends PX4's CRITICAL STATUSTEXT and triggers ``GF_ACTION``
+  (0 none, 1 warning, 2 hold, 3 return, 4 terminate: rotors off, 5 land) once per breach;
+- manual control loss (``COM_RC_LOSS_T``): the sticks are centred and ``NAV_RCL_ACT`` is
+  triggered in flight (1 hold, 2 return, 3 land, 5 terminate, 6 disarm, 7 hold only from a
+  manual mode, without failsafe);
+- ground-station loss: no ``HEARTBEAT`` of a ground station (``MAV_TYPE_GCS``) for
+  ``COM_DL_LOSS_T`` wall seconds after one was seen → ``NAV_DLL_ACT`` in flight (0 off, the
+  default; 1 hold, 2 return, 3 land, 5 terminate, 6 disarm);
+- battery: crossing ``BAT_LOW_THR`` / ``BAT_CRIT_THR`` / ``BAT_EMERGEN_THR`` warns, and
+  ``COM_LOW_BAT_ACT`` lands (2) or returns then lands (3).
+
+Rally point lists are stored and returned, not flown (:mod:`.mission`).
 
 Timing of everything a ground station sees (stream rates, heartbeat, failsafes, retries) is
 on the wall clock ``clock`` (seconds), also when the simulation runs faster than real time;
@@ -53,11 +71,14 @@ from quadcosim.core import ports
 
 from quadcosim.controller.groundstation import commands as cmd
 from quadcosim.controller.groundstation import mission as mission_mod
-from quadcosim.controller.groundstation import ftp, offboard, params, px4_modes, signing, telemetry_streams
+from quadcosim.controller.groundstation import ftp, geofence, offboard, params, px4_modes, signing, telemetry_streams
 from quadcosim.controller.groundstation.battery import Battery
 from quadcosim.controller.groundstation.auto_disarm import AutoDisarm
-from quadcosim.controller.groundstation.params import Parameter, ParamKind
+from quadcosim.controller.groundstation.flight_settings import FlightSettings
+from quadcosim.controller.groundstation.params import Parameter
 from quadcosim.controller.groundstation.px4_modes import AutoSubMode, MainMode
+from quadcosim.controller.groundstation.px4_params import px4_parameters
+from quadcosim.controller.groundstation.vehicle_api import LandedState
 from quadcosim.controller.groundstation.vehicle_api import Outcome, VehicleCommands, VehicleSnapshot
 
 log = logging.getLogger(__name__)
@@ -75,6 +96,16 @@ FLOOD_DRAIN = 256
 #: or a few per datagram; a longer one is dropped unparsed (``stats["oversized"]``).
 MAX_PARSED_DATAGRAM = 2048
 STATUSTEXT_LEN = 50
+#: Wall-clock period [s] of the scan for parameters changed by the vehicle itself (PX4 sends such
+#: changes within a few milliseconds; a changed value is also sent right after any request).
+PARAM_SCAN_PERIOD = 0.1
+#: NAV_RCL_ACT / NAV_DLL_ACT values → failsafe action, and GF_ACTION's (0 none, 1 warning only)
+LOSS_ACTIONS = {1: "hold", 2: "return", 3: "land", 5: "terminate", 6: "disarm"}
+GF_ACTIONS = {2: "hold", 3: "return", 4: "terminate", 5: "land"}
+#: Requests after which the parameters are scanned for changes at once (a command may change one).
+PARAM_TOUCHING = frozenset({"COMMAND_LONG", "COMMAND_INT", "PARAM_SET", "SET_MODE"})
+#: Home moves by more than this [m] or [rad] before HOME_POSITION is sent again at once.
+HOME_MOVED = 1e-3
 #: A repeated identical STATUSTEXT is sent at most once per this wall-clock interval [s].
 STATUSTEXT_REPEAT = 1.0
 COMPONENT_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -89,7 +120,7 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE  # the protocol: fences are stored, not enforced
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE  # fences are stored and enforced (GF_ACTION)
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY  # the protocol: rally points are stored, not flown
 )
 
@@ -148,6 +179,8 @@ class GroundLink:
     battery : energy model used when snapshots carry no battery state
     replay_guard : replay state of signed messages shared with the process's other links (by
         default this link's two channels share one)
+    settings : the PX4 parameters of the vehicle, shared with its mode logic; default: the
+        ``settings`` of ``commands`` if it has one (:class:`~.commanded.CommandedVehicle`), else PX4's
 
     Raises
     ------
@@ -172,6 +205,7 @@ class GroundLink:
         offboard_base: int = 24540,
         battery: Battery | None = None,
         replay_guard: signing.ReplayGuard | None = None,
+        settings: FlightSettings | None = None,
     ) -> None:
         if not isinstance(sysid, int) or not 1 <= sysid <= 255:
             raise ValueError(f"GroundLink sysid = {sysid!r}: must be an int in 1..255 (vehicle index + 1)")
@@ -204,15 +238,26 @@ class GroundLink:
             raise
         self.snapshot: VehicleSnapshot | None = None
         self.battery = battery or Battery()
+        own = getattr(commands, "settings", None)
+        self.settings = settings if settings is not None else (own if isinstance(own, FlightSettings) else FlightSettings())
         self.params = params.ParamTable()
-        self._takeoff_alt = 2.5
         self.offboard_failsafe = offboard.OffboardFailsafe()
         self.manual_watch = offboard.ManualWatch()
         self.auto_disarm = AutoDisarm()
         self._register_link_params()
+        self._param_watch = params.ChangeWatch(self.params)
+        self._param_scan_at = now
+        self._params_touched = False
         self.mission = mission_mod.MissionProtocol(
             commands.mission_set, commands.mission_clear, self._send_token, self._refusal,
             lambda text: self.statustext(text, mavlink.MAV_SEVERITY_INFO))
+        self._fence = geofence.Fence()
+        self._fence_items: list | None = None
+        self.breaches = geofence.BreachWatch()
+        self._home_sent: tuple[float, ...] | None = None
+        self._gcs_heartbeat: float | None = None
+        self._gcs_lost = False
+        self._battery_level = 0  # 0 ok, 1 low, 2 critical, 3 emergency
         self._recent_text: dict[str, float] = {}
         self._text_id = 0
         self._failsafe = False
@@ -272,30 +317,19 @@ class GroundLink:
 
     # --- parameters of the link itself -----------------------------------------------------
     def _register_link_params(self) -> None:
-        def setter(obj: Any, attr: str) -> Callable[[float], None]:
-            return lambda v: setattr(obj, attr, float(v))
-
-        fs, mw = self.offboard_failsafe, self.manual_watch
-        rows = [
-            Parameter("MIS_TAKEOFF_ALT", lambda: self._takeoff_alt, setter(self, "_takeoff_alt"), ParamKind.FLOAT,
-                      0.5, 100.0, "m", "default take-off altitude above home"),
-            Parameter("COM_OF_LOSS_T", lambda: fs.loss_timeout, setter(fs, "loss_timeout"), ParamKind.FLOAT,
-                      0.1, 60.0, "s", "offboard set-point loss time before holding (wall clock)"),
-            Parameter("COM_OBL_LAND_T", lambda: fs.land_delay, setter(fs, "land_delay"), ParamKind.FLOAT,
-                      0.0, 600.0, "s", "hold time after offboard loss before landing (wall clock)"),
-            Parameter("COM_RC_LOSS_T", lambda: mw.loss_timeout, setter(mw, "loss_timeout"), ParamKind.FLOAT,
-                      0.1, 60.0, "s", "manual control loss time (wall clock)"),
-            Parameter("COM_DISARM_PRFLT", lambda: self.auto_disarm.timeout, setter(self.auto_disarm, "timeout"),
-                      ParamKind.FLOAT, -1.0, 300.0, "s",
-                      "disarm when armed this long on the ground without taking off (simulation time); <= 0 off"),
-            Parameter("MAV_SYS_ID", lambda: self.sysid, None, ParamKind.INT, 1, 255, "", "system id (read-only)"),
-        ]
+        rows = px4_parameters(self.settings, sysid=self.sysid, offboard_failsafe=self.offboard_failsafe,
+                              manual_watch=self.manual_watch, auto_disarm=self.auto_disarm, battery=self.battery)
         for row in rows:
             self.params.register(row)
 
     def register_param(self, param: Parameter) -> None:
-        """Add one of the process's settings to the vehicle's parameter table (see :mod:`.gcs.params`)."""
+        """Add one of the process's settings to the vehicle's parameter table (see :mod:`.params`)."""
         self.params.register(param)
+
+    def _broadcast_changed_params(self) -> None:
+        """PARAM_VALUE to every partner for each parameter changed since the last scan (PX4's broadcast)."""
+        for name in self._param_watch.changed():
+            self._broadcast(params.param_value_message(self.params, name))
 
     # --- STATUSTEXT -------------------------------------------------------------------------
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
@@ -404,7 +438,11 @@ class GroundLink:
     def _dispatch(self, index: int, ch: _Channel, msg: mavlink.MAVLink_message, addr: Address) -> None:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS and signing.is_trusted(msg, self.require_signing):
+                self._gcs_heartbeat = self.clock()
             return
+        if kind in PARAM_TOUCHING:
+            self._params_touched = True
         if not self._for_us(msg):
             self.stats["not_for_us"] += 1
             return
@@ -451,12 +489,12 @@ class GroundLink:
             "PING": self._on_ping,
         }
 
-    def _on_param(self, req: "_Request", answer: tuple[list, str]) -> None:
-        replies, error = answer
-        for reply in replies:
+    def _on_param(self, req: "_Request", answer: params.Answer) -> None:
+        for reply in answer.replies:
             self._reply(req, reply)
-        if error:
-            self._refusal(error)
+        if answer.text:
+            log.info("sysid %d parameters: %s", self.sysid, answer.text)
+            self.statustext(answer.text, answer.severity)
 
     def _on_mission_set_current(self, req: "_Request", msg: Any) -> None:
         outcome = self.commands.mission_set_current(int(msg.seq))
@@ -542,12 +580,20 @@ class GroundLink:
     def _timers(self) -> None:
         now = self.clock()
         self.mission.tick(now)
-        if self.manual_watch.lost(now):
+        if self._params_touched or now >= self._param_scan_at:
+            self._params_touched = False
+            self._param_scan_at = now + PARAM_SCAN_PERIOD
+            self._broadcast_changed_params()
+        manual_lost = self.manual_watch.lost(now)
+        if manual_lost:
             self.commands.manual_input(None)
             self._refusal("manual control lost: sticks centred")
         snap = self.snapshot
         if snap is None:
             return
+        if manual_lost:
+            self._manual_loss_action(snap)
+        self._watch_ground_station(now, snap)
         if self.auto_disarm.check(snap.t_sim, snap.armed, snap.landed_state):
             outcome = self.commands.disarm(False)
             if outcome.accepted:
@@ -570,6 +616,96 @@ class GroundLink:
         elif self.offboard_failsafe.holding_since is None:
             self._failsafe = False
 
+    # --- failsafes of the link ----------------------------------------------------------------
+    @staticmethod
+    def _flying(snap: VehicleSnapshot) -> bool:
+        return snap.armed and snap.landed_state != LandedState.ON_GROUND
+
+    def _failsafe_action(self, action: str, why: str) -> None:
+        """Run a failsafe action ("hold", "return", "land", "terminate", "disarm") and say so."""
+        c = self.commands
+        calls = {
+            "hold": lambda: c.set_mode(MainMode.AUTO, AutoSubMode.LOITER),
+            "return": c.return_to_launch,
+            "land": c.land,
+            "terminate": lambda: c.disarm(True),
+            "disarm": lambda: c.disarm(True),
+        }
+        outcome = calls[action]()
+        if outcome.accepted:
+            self.statustext(f"Failsafe: {why}, {action}", mavlink.MAV_SEVERITY_CRITICAL)
+        else:
+            log.info("sysid %d: failsafe %s (%s) refused: %s", self.sysid, action, why, outcome.reason)
+
+    def _manual_loss_action(self, snap: VehicleSnapshot) -> None:
+        if not self._flying(snap):
+            return
+        act = self.settings.rcl_action
+        if act == 7:  # hold without failsafe, and only out of a manual mode
+            if snap.main_mode in (MainMode.POSCTL, MainMode.ALTCTL, MainMode.MANUAL, MainMode.STABILIZED, MainMode.ACRO):
+                self.commands.set_mode(MainMode.AUTO, AutoSubMode.LOITER)
+            return
+        if act in LOSS_ACTIONS:
+            self._failsafe_action(LOSS_ACTIONS[act], "manual control lost")
+
+    def _watch_ground_station(self, now: float, snap: VehicleSnapshot) -> None:
+        seen = self._gcs_heartbeat
+        if seen is None:
+            return
+        lost = now - seen > self.settings.dl_loss_t
+        if lost and not self._gcs_lost:
+            self._gcs_lost = True
+            self.statustext("Connection to ground station lost", mavlink.MAV_SEVERITY_CRITICAL)
+            act = self.settings.dll_action
+            if act in LOSS_ACTIONS and self._flying(snap):
+                self._failsafe_action(LOSS_ACTIONS[act], "ground station lost")
+        elif not lost and self._gcs_lost:
+            self._gcs_lost = False
+            self.statustext("Data link regained", mavlink.MAV_SEVERITY_INFO)
+
+    def _current_fence(self) -> geofence.Fence:
+        items = self.mission.stored[mission_mod.FENCE]
+        if items is not self._fence_items:
+            self._fence_items = items
+            try:
+                self._fence = geofence.parse_fence(items, self.mission.origin)
+            except ValueError as exc:  # checked at upload; a list set by other means may still be wrong
+                log.warning("sysid %d: geofence ignored: %s", self.sysid, exc)
+                self._fence = geofence.Fence()
+        return self._fence
+
+    def _check_geofence(self, snap: VehicleSnapshot) -> None:
+        s = self.settings
+        if s.gf_action == 0:
+            self.breaches.update((), False)
+            return
+        found = geofence.breach(snap.position, snap.home_ned, self._current_fence(), s.gf_max_hor_dist, s.gf_max_ver_dist)
+        started = self.breaches.update(found, self._flying(snap))
+        for kind in started:
+            self.statustext(geofence.MESSAGES[kind], mavlink.MAV_SEVERITY_CRITICAL)
+        if started and s.gf_action in GF_ACTIONS:
+            self._failsafe_action(GF_ACTIONS[s.gf_action], "geofence breached")
+
+    def _check_battery(self, snap: VehicleSnapshot, remaining: float) -> None:
+        s = self.settings
+        level = 3 if remaining < s.bat_emergen_thr else 2 if remaining < s.bat_crit_thr else 1 if remaining < s.bat_low_thr else 0
+        if level <= self._battery_level:
+            self._battery_level = level  # a recharged (or re-parametrised) pack warns again later
+            return
+        self._battery_level = level
+        texts = {1: "Low battery level, return advised", 2: "Critical battery level, landing advised",
+                 3: "Emergency battery level, land immediately"}
+        self.statustext(texts[level], mavlink.MAV_SEVERITY_WARNING if level == 1 else mavlink.MAV_SEVERITY_CRITICAL)
+        if not self._flying(snap):
+            return
+        if s.low_bat_action == 2 and level >= 2:
+            self._failsafe_action("land", "battery critical")
+        elif s.low_bat_action == 3:
+            if level == 2:
+                self._failsafe_action("return", "battery critical")
+            elif level == 3:
+                self._failsafe_action("land", "battery emergency")
+
     # --- sending telemetry ------------------------------------------------------------------
     def frame(self) -> telemetry_streams.Frame:
         """What the telemetry builders read, from the last snapshot."""
@@ -577,7 +713,11 @@ class GroundLink:
             raise RuntimeError("GroundLink: no snapshot published yet")
         snap = self.snapshot
         battery = snap.battery if snap.battery is not None else self.battery.state
-        return telemetry_streams.Frame(snap, battery, self.mission.count, self._failsafe)
+        s = self.settings
+        fenced = s.gf_action != 0 and (bool(self._current_fence()) or s.gf_max_hor_dist > 0 or s.gf_max_ver_dist > 0)
+        return telemetry_streams.Frame(snap, battery, self.mission.count, self._failsafe,
+                                       (s.bat_low_thr, s.bat_crit_thr, s.bat_emergen_thr), fenced,
+                                       bool(self.breaches.active))
 
     def due(self) -> bool:
         """Whether a stream is due now (wall clock): a caller may build the snapshot only then.
@@ -606,6 +746,16 @@ class GroundLink:
         if snapshot.battery is None:
             self.battery.update(snapshot.t_sim, snapshot.rotor_speeds)
         sent_before = self.stats["sent"]
+        for text in snapshot.notices:
+            self.statustext(text, mavlink.MAV_SEVERITY_INFO)
+        home = (*(float(v) for v in snapshot.home_ned), float(snapshot.home_yaw))
+        if self._home_sent is None or max(abs(a - b) for a, b in zip(home, self._home_sent)) > HOME_MOVED:
+            if self._home_sent is not None:  # PX4 sends HOME_POSITION when home changes
+                self._broadcast(telemetry_streams.home_position(self.frame()))
+            self._home_sent = home
+        self._check_geofence(snapshot)
+        battery = snapshot.battery if snapshot.battery is not None else self.battery.state
+        self._check_battery(snapshot, battery.remaining)
         reached = self.mission.reached(snapshot.mission_reached)
         if reached is not None:
             self._broadcast(reached)
@@ -637,7 +787,7 @@ class _Request:
 
 
 class _Services:
-    """:class:`~.gcs.commands.LinkServices` for a command that arrived on one channel."""
+    """:class:`~.commands.LinkServices` for a command that arrived on one channel."""
 
     def __init__(self, link: GroundLink, ch: _Channel) -> None:
         self.link = link
@@ -663,7 +813,7 @@ class _Services:
         return float(snap.euler[2])
 
     def takeoff_altitude(self) -> float:
-        return self.link._takeoff_alt
+        return self.link.settings.takeoff_alt
 
     def offboard_stream_ok(self) -> bool:
         return self.link.offboard_failsafe.stream_ok(self.link.clock())

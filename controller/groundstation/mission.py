@@ -2,15 +2,19 @@
 
 One mission (``MAV_MISSION_TYPE_MISSION``) is the leader's path. Geofences
 (``MAV_MISSION_TYPE_FENCE``) and rally points (``MAV_MISSION_TYPE_RALLY``) are stored and
-returned as PX4 does — upload, download and clear work, so a ground station's plan survives a
-round trip — but they are **not enforced**: no fence breach is detected and RTL does not fly
-to a rally point (the link says so in a STATUSTEXT after each such upload). Their items are
-checked only for a command of their type (fence: ``MAV_CMD_NAV_FENCE_*`` 5000–5004, rally:
-``MAV_CMD_NAV_RALLY_POINT`` 5100) with finite coordinates.
+returned as PX4 does, so a ground station's plan survives a round trip. The geofence is
+enforced by the link (:mod:`.geofence`: inclusion and exclusion polygons and circles, acted on
+by ``GF_ACTION``); a fence upload whose polygons do not add up is refused with
+``MAV_MISSION_INVALID``. Rally points are stored, not flown: a return goes home (the link says
+so in a STATUSTEXT after each such upload). Fence and rally items are checked for a command of
+their type (fence: ``MAV_CMD_NAV_FENCE_*`` 5000–5004, rally: ``MAV_CMD_NAV_RALLY_POINT`` 5100)
+with finite coordinates.
 
 Items are kept as received (the fields of ``MISSION_ITEM_INT``) so that a download returns
 exactly what was uploaded; the process gets them converted to :class:`MissionItem` in local
 NED. PX4 style: item 0 is the first item of the path, home is not part of the mission.
+``DO_LAND_START`` marks where the mission's landing sequence begins (``MAV_CMD_DO_LAND_START``
+jumps there); its coordinates are not flown.
 
 Upload follows the protocol's sequence: ``MISSION_COUNT`` from the ground station, then the
 vehicle asks for every item with ``MISSION_REQUEST_INT`` (re-asking on a wall-clock timeout),
@@ -30,6 +34,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadcosim.controller.groundstation.geodesy import DEFAULT_ORIGIN, geodetic_to_ned
+from quadcosim.controller.groundstation.geofence import parse_fence
 from quadcosim.controller.groundstation.vehicle_api import MissionCommand, MissionItem, Outcome
 
 log = logging.getLogger(__name__)
@@ -131,7 +136,8 @@ def to_mission_item(raw: RawItem, origin: tuple[float, float, float], home_alt: 
         raise ItemError(mavlink.MAV_MISSION_UNSUPPORTED,
                         f"mission item {raw.seq}: command {raw.command} is not supported") from None
     nan3 = np.full(3, np.nan)
-    if command in (MissionCommand.CHANGE_SPEED, MissionCommand.DELAY, MissionCommand.RETURN_TO_LAUNCH):
+    if command in (MissionCommand.CHANGE_SPEED, MissionCommand.DELAY, MissionCommand.RETURN_TO_LAUNCH,
+                   MissionCommand.LAND_START):
         position = nan3
     elif raw.frame in GLOBAL_FRAMES:
         if not math.isfinite(raw.z):
@@ -167,7 +173,7 @@ def to_mission_item(raw: RawItem, origin: tuple[float, float, float], home_alt: 
 
 
 def check_stored_item(raw: RawItem, mission_type: int) -> None:
-    """Check a geofence or rally item (stored, not flown).
+    """Check a geofence or rally item of an upload.
 
     Raises
     ------
@@ -324,10 +330,18 @@ class MissionProtocol:
             self._ask(up)
             return
         self._upload = None
+        if mtype == FENCE:
+            try:
+                parse_fence(up.items, self.origin)
+            except ValueError as exc:
+                self._status(str(exc))
+                self._ack(token, partner, mavlink.MAV_MISSION_INVALID, mtype)
+                return
         if mtype != MISSION:
             self.stored[mtype] = up.items
             self._ack(token, partner, mavlink.MAV_MISSION_ACCEPTED, mtype)
-            self._notify(f"{TYPE_NAMES[mtype]} stored ({len(up.items)} items), not enforced")
+            note = "" if mtype == FENCE else ", not flown"
+            self._notify(f"{TYPE_NAMES[mtype]} stored ({len(up.items)} items){note}")
             return
         converted = [to_mission_item(r, self.origin, self.home_alt) for r in up.items]
         outcome = self._store(converted)

@@ -2,9 +2,20 @@
 
 The process registers its live settings (controller gains, limits, formation spacing …) as
 :class:`Parameter` rows: a name of at most 16 characters, a getter and a setter in SI units,
-a type and a range. ``PARAM_REQUEST_LIST``, ``PARAM_REQUEST_READ`` and ``PARAM_SET`` are
-answered with ``PARAM_VALUE`` as the MAVLink parameter protocol says; a refused set is
-answered with the value still in force and a reason in ``STATUSTEXT``.
+a type, a range and, for enumerations, the allowed values. ``PARAM_REQUEST_LIST``,
+``PARAM_REQUEST_READ`` and ``PARAM_SET`` are answered with ``PARAM_VALUE`` as the MAVLink
+parameter protocol says; a refused set is answered with the value still in force and a reason
+in ``STATUSTEXT``. What PX4 (v1.15, ``mavlink_parameters.cpp``) does with requests it cannot
+serve is done the same way:
+
+- ``PARAM_REQUEST_READ`` of an unknown name: no answer at all;
+- ``PARAM_REQUEST_READ`` of an index out of range: ``STATUSTEXT`` (INFO) ``[pm] unknown param ID: N``;
+- ``PARAM_SET`` of an unknown name: ``STATUSTEXT`` (INFO) ``[pm] unknown param: NAME``, no ``PARAM_VALUE``;
+- ``PARAM_SET`` whose type is not the parameter's (INT32 for integers, REAL32 for floats):
+  ``STATUSTEXT`` (INFO) ``[pm] param types mismatch param: NAME``, nothing set.
+
+PX4 broadcasts ``PARAM_VALUE`` on every link whenever a value changes, by whatever route (a
+``PARAM_SET``, a command, the vehicle itself); :class:`ChangeWatch` finds the changed rows.
 
 Integer parameters travel *bytewise* in the float ``param_value`` field (the int32 bits
 reinterpreted as a float32), as PX4 does and as its capability bit
@@ -44,6 +55,7 @@ class Parameter:
     kind : FLOAT or INT
     minimum, maximum : allowed range, inclusive, SI units
     unit, description : for people
+    values : for an enumeration, the allowed values (None: any in range)
     """
 
     name: str
@@ -54,6 +66,7 @@ class Parameter:
     maximum: float = math.inf
     unit: str = ""
     description: str = ""
+    values: frozenset[int] | None = None
 
 
 def encode_value(value: float, kind: ParamKind) -> float:
@@ -152,6 +165,9 @@ class ParamTable:
             raise ValueError(f"{name} is an integer, got {value!r}")
         if not row.minimum <= value <= row.maximum:
             raise ValueError(f"{name} = {value:g} out of range [{row.minimum:g}, {row.maximum:g}]")
+        if row.values is not None and int(value) not in row.values:
+            allowed = ", ".join(str(v) for v in sorted(row.values))
+            raise ValueError(f"{name} = {value:g} is not one of {allowed}")
         row.set(int(value) if row.kind is ParamKind.INT else float(value))
         return self.value(name)
 
@@ -176,37 +192,76 @@ def handle_request_list(table: ParamTable) -> list[mavlink.MAVLink_message]:
     return [param_value_message(table, name) for name in table.names()]
 
 
-def handle_request_read(table: ParamTable, msg: mavlink.MAVLink_message) -> tuple[list, str]:
-    """Answer ``PARAM_REQUEST_READ`` by index (≥ 0) or by name (index −1).
+#: STATUSTEXT severity of PX4's parameter-protocol notes
+NOTE = mavlink.MAV_SEVERITY_INFO
+#: param_type a PARAM_SET must carry for each kind (PX4 refuses others)
+WIRE_TYPES = {ParamKind.FLOAT: mavlink.MAV_PARAM_TYPE_REAL32, ParamKind.INT: mavlink.MAV_PARAM_TYPE_INT32}
 
-    Returns
-    -------
-    (replies, error) : the ``PARAM_VALUE`` to send, or no reply and why
-    """
+
+@dataclass(frozen=True, slots=True)
+class Answer:
+    """What to send for one parameter request: replies to the sender, and a STATUSTEXT if any."""
+
+    replies: tuple = ()
+    text: str = ""
+    severity: int = NOTE
+
+
+def handle_request_read(table: ParamTable, msg: mavlink.MAVLink_message) -> Answer:
+    """Answer ``PARAM_REQUEST_READ`` by index (≥ 0) or by name (index −1), as PX4."""
     if msg.param_index >= 0:
         if msg.param_index >= len(table):
-            return [], f"param index {msg.param_index} out of range (0..{len(table) - 1})"
+            return Answer(text=f"[pm] unknown param ID: {msg.param_index}")
         name = table.names()[msg.param_index]
     else:
         name = param_id(msg.param_id)
         if name not in table:
-            return [], f"unknown parameter {name}"
-    return [param_value_message(table, name)], ""
+            return Answer()  # PX4 sends nothing for an unknown name
+    return Answer((param_value_message(table, name),))
 
 
-def handle_set(table: ParamTable, msg: mavlink.MAVLink_message) -> tuple[list, str]:
+def handle_set(table: ParamTable, msg: mavlink.MAVLink_message) -> Answer:
     """Apply ``PARAM_SET``; answer with ``PARAM_VALUE`` of the value in force.
 
-    Returns
-    -------
-    (replies, error) : the ``PARAM_VALUE`` to send, and why the set was refused ("" if not)
+    A set this vehicle refuses (read-only, out of range, not an allowed value, refused by its
+    setter) is answered with the value still in force and the reason (WARNING); PX4's own
+    refusals (unknown name, wrong type) get PX4's note and no ``PARAM_VALUE``.
     """
     name = param_id(msg.param_id)
     if name not in table:
-        return [], f"unknown parameter {name}"
+        return Answer(text=f"[pm] unknown param: {name}")
+    if msg.param_type != WIRE_TYPES[table.get(name).kind]:
+        return Answer(text=f"[pm] param types mismatch param: {name}")
     error = ""
     try:
         table.set_value(name, decode_value(msg.param_value, msg.param_type))
     except ValueError as exc:
         error = f"param {exc}"
-    return [param_value_message(table, name)], error
+    return Answer((param_value_message(table, name),), error, mavlink.MAV_SEVERITY_WARNING)
+
+
+class ChangeWatch:
+    """Rows whose value on the wire changed since they were last reported.
+
+    A row seen for the first time is remembered, not reported (its registration is no change).
+    """
+
+    def __init__(self, table: ParamTable) -> None:
+        self.table = table
+        self._last: dict[str, bytes] = {}
+
+    @staticmethod
+    def _wire(row: Parameter) -> bytes:
+        value = row.get()
+        return struct.pack("<i", int(value)) if row.kind is ParamKind.INT else struct.pack("<f", float(value))
+
+    def changed(self) -> list[str]:
+        """Names of the rows changed since the last call, in index order."""
+        out = []
+        for name in self.table.names():
+            wire = self._wire(self.table.get(name))
+            last = self._last.get(name)
+            if last is not None and last != wire:
+                out.append(name)
+            self._last[name] = wire
+        return out

@@ -44,7 +44,8 @@ SENSORS = (
     | mavlink.MAV_SYS_STATUS_PREARM_CHECK
 )
 
-#: State of charge below which the battery is reported LOW, CRITICAL, EMERGENCY.
+#: State of charge below which the battery is reported LOW, CRITICAL, EMERGENCY (PX4's default
+#: BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR; a link's Frame carries the values in force).
 BATTERY_LOW, BATTERY_CRITICAL, BATTERY_EMERGENCY = 0.15, 0.07, 0.05
 
 
@@ -58,12 +59,19 @@ class Frame:
     battery : its battery
     mission_total : items in the stored mission
     failsafe : a failsafe is active (reported as MAV_STATE_CRITICAL)
+    battery_levels : state of charge of the low, critical and emergency levels (BAT_LOW_THR,
+        BAT_CRIT_THR, BAT_EMERGEN_THR)
+    fence_enabled : a geofence is enforced (fence items or distance limits, GF_ACTION not 0)
+    fence_breached : it is breached now
     """
 
     snap: VehicleSnapshot
     battery: BatteryState
     mission_total: int = 0
     failsafe: bool = False
+    battery_levels: tuple[float, float, float] = (BATTERY_LOW, BATTERY_CRITICAL, BATTERY_EMERGENCY)
+    fence_enabled: bool = False
+    fence_breached: bool = False
 
 
 def _ms(t: float) -> int:
@@ -104,13 +112,14 @@ def heartbeat(f: Frame) -> mavlink.MAVLink_message:
 
 def sys_status(f: Frame) -> mavlink.MAVLink_message:
     b = f.battery
-    # No geofence is present; its health bit says "not breached" (MAVProxy reports a breach
-    # whenever the bit is clear, present or not).
-    health = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE
-    if b.remaining < BATTERY_CRITICAL:
+    # The geofence bit is present and enabled while a fence is enforced; its health bit says
+    # "not breached" (MAVProxy reports a breach whenever it is clear, present or not).
+    sensors = SENSORS | (mavlink.MAV_SYS_STATUS_GEOFENCE if f.fence_enabled else 0)
+    health = SENSORS | (0 if f.fence_breached else mavlink.MAV_SYS_STATUS_GEOFENCE)
+    if b.remaining < f.battery_levels[1]:
         health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     return mavlink.MAVLink_sys_status_message(
-        SENSORS, SENSORS, health, 0,
+        sensors, sensors, health, 0,
         _clamp(b.voltage * 1e3, 0, UINT16_MAX - 1),
         _clamp(b.current * 1e2, -1, INT16_MAX),
         _clamp(b.remaining * 100.0, 0, 100),
@@ -164,9 +173,10 @@ def gps_raw_int(f: Frame) -> mavlink.MAVLink_message:
 def home_position(f: Frame) -> mavlink.MAVLink_message:
     s = f.snap
     lat, lon, alt = _home_geodetic(s)
+    half = 0.5 * float(s.home_yaw)  # PX4 fills q with the heading at home
     return mavlink.MAVLink_home_position_message(
         int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
-        *(float(v) for v in s.home_ned), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, _us(s.t_sim),
+        *(float(v) for v in s.home_ned), [math.cos(half), 0.0, 0.0, math.sin(half)], 0.0, 0.0, 0.0, _us(s.t_sim),
     )
 
 
@@ -178,11 +188,12 @@ def battery_status(f: Frame) -> mavlink.MAVLink_message:
     b = f.battery
     cell_mv = _clamp(b.voltage / b.cells * 1e3, 0, UINT16_MAX - 1)
     cells = [cell_mv] * min(b.cells, 10) + [UINT16_MAX] * (10 - min(b.cells, 10))
-    if b.remaining < BATTERY_EMERGENCY:
+    low, critical, emergency = f.battery_levels
+    if b.remaining < emergency:
         charge_state = mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY
-    elif b.remaining < BATTERY_CRITICAL:
+    elif b.remaining < critical:
         charge_state = mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
-    elif b.remaining < BATTERY_LOW:
+    elif b.remaining < low:
         charge_state = mavlink.MAV_BATTERY_CHARGE_STATE_LOW
     else:
         charge_state = mavlink.MAV_BATTERY_CHARGE_STATE_OK

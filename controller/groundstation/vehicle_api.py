@@ -23,6 +23,10 @@ from quadcosim.controller.laws.types import VehicleState
 from quadcosim.controller.groundstation.geodesy import DEFAULT_ORIGIN
 
 
+#: MAV_RESULT_CANCELLED of the MAVLink common set (newer than some pymavlink releases' enum names)
+MAV_RESULT_CANCELLED = getattr(mavlink, "MAV_RESULT_CANCELLED", 6)
+
+
 def _vec(values: object, n: int = 3) -> np.ndarray:
     return np.asarray(values, dtype=float).reshape(n)
 
@@ -75,7 +79,9 @@ class VehicleSnapshot:
     rates : body rates (p, q, r) FRD [rad/s]
     t_wall : wall-clock time of the snapshot [s] (``time.monotonic`` of the process); informative
     home : (lat [deg], lon [deg], alt AMSL [m]) of the local NED origin, DESIGN.md's geodetic home
-    home_ned : the vehicle's home (launch, RTL target) in local NED [m]
+    home_ned : the vehicle's home (launch, RTL target) in local NED [m]; PX4 sets it where the
+        vehicle arms on the ground
+    home_yaw : the vehicle's heading when home was set [rad] (HOME_POSITION's attitude)
     armed : motors armed
     main_mode, sub_mode : PX4 mode (see :mod:`.px4_modes`)
     landed_state : ``MAV_LANDED_STATE``
@@ -85,6 +91,8 @@ class VehicleSnapshot:
     mission_reached : index of the last mission item reached, −1 if none yet
     airspeed : airspeed [m/s], or None for the ground speed (no wind model in the link)
     throttle : collective thrust as a fraction of the maximum, 0..1
+    notices : messages of the vehicle for its ground stations since the last snapshot
+        (STATUSTEXT, INFO), e.g. the return height of a return
     """
 
     sysid: int
@@ -107,6 +115,8 @@ class VehicleSnapshot:
     mission_reached: int = -1
     airspeed: float | None = None
     throttle: float = 0.0
+    home_yaw: float = 0.0
+    notices: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name, n in (("position", 3), ("velocity", 3), ("euler", 3), ("quaternion", 4), ("rates", 3),
@@ -120,6 +130,8 @@ class VehicleSnapshot:
             object.__setattr__(self, name, value)
         if not 1 <= int(self.sysid) <= 255:
             raise ValueError(f"VehicleSnapshot.sysid must be in 1..255, got {self.sysid}")
+        if not np.isfinite(self.home_yaw):
+            raise ValueError(f"VehicleSnapshot.home_yaw is not finite: {self.home_yaw!r}")
         if not np.isfinite(self.t_sim) or self.t_sim < 0:
             raise ValueError(f"VehicleSnapshot.t_sim must be finite and >= 0 s, got {self.t_sim}")
 
@@ -181,6 +193,11 @@ class Outcome:
     def failed(cls, reason: str) -> "Outcome":
         return cls(mavlink.MAV_RESULT_FAILED, reason)
 
+    @classmethod
+    def cancelled(cls, reason: str) -> "Outcome":
+        """Nothing to do (PX4's answer to a landing sequence that the mission does not have)."""
+        return cls(MAV_RESULT_CANCELLED, reason)
+
 
 @dataclass(frozen=True, slots=True)
 class OffboardSetpoint:
@@ -232,6 +249,7 @@ class MissionCommand(IntEnum):
     TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
     DELAY = mavlink.MAV_CMD_NAV_DELAY
     CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+    LAND_START = mavlink.MAV_CMD_DO_LAND_START
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,7 +303,7 @@ class VehicleCommands(Protocol):
         ...
 
     def return_to_launch(self) -> Outcome:
-        """Fly back to ``home_ned`` and land."""
+        """Return to ``home_ned`` and land, as PX4's RTL (``RTL_*`` parameters; see :mod:`.rtl`)."""
         ...
 
     def set_mode(self, main: int, sub: int) -> Outcome:
@@ -334,4 +352,19 @@ class VehicleCommands(Protocol):
 
     def mission_set_current(self, seq: int) -> Outcome:
         """Fly mission item ``seq`` next."""
+        ...
+
+    def land_start(self) -> Outcome:
+        """Fly the mission's landing sequence: from its ``DO_LAND_START`` item on (AUTO.MISSION).
+
+        CANCELLED when the mission has none (PX4's answer to ``MAV_CMD_DO_LAND_START``).
+        """
+        ...
+
+    def change_speed(self, speed: float) -> Outcome:
+        """Fly automatic modes at ground speed ``speed`` [m/s]; NaN: back to ``MPC_XY_CRUISE``."""
+        ...
+
+    def set_home(self, position: np.ndarray | None) -> Outcome:
+        """Move home to ``position`` NED [m], or to where the vehicle is when None."""
         ...

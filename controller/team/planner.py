@@ -35,7 +35,8 @@ a run without commands is exactly the scenario's): :meth:`set_leader_target`,
 process: a disarmed vehicle's rotors are stopped), and the limits ``command_speed``,
 ``command_climb``, ``command_descent`` [m/s] and ``command_accel`` [m/s²] of a commanded leader.
 
-Yaw references are each vehicle's start yaw (the paper holds ψ constant).
+Yaw references are each vehicle's start yaw, except a commanded leader's, which follows
+``set_leader_target``'s yaw (the paper holds ψ constant).
 """
 
 from __future__ import annotations

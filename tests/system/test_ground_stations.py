@@ -239,7 +239,7 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
         for gn, ge in goals:
             glat, glon, _ = ned_to_geodetic([gn, ge, 0.0], DEFAULT_ORIGIN)
             items.append(MissionItem(latitude_deg=glat, longitude_deg=glon, relative_altitude_m=3.0, speed_m_s=1.5,
-                                     is_fly_through=True, acceptance_radius_m=0.3))  # fmt: skip
+                                     is_fly_through=True, acceptance_radius_m=0.3, yaw_deg=0.0))  # fmt: skip
         mission = Mission(leader)
         path = mission.download_mission().mission_items  # the scenario's path is the mission at first
         assert [round(i.relative_altitude_m, 3) for i in path] == [3.0, 3.0]
@@ -253,7 +253,9 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
         assert math.dist(ned(tel)[:2], goals[-1]) < 0.35
         eventually(lambda: in_formation(tels, [(-a, a), (-a, -a)], 0.5), 30.0, "triangle after the mission")
 
-        # the joystick flies the leader (position mode); the followers keep the triangle
+        # the joystick flies the leader (position mode); the followers keep the triangle. When the
+        # stream ends, hold (NAV_RCL_ACT 1) rather than PX4's default return (2)
+        param.set_param_int("NAV_RCL_ACT", 1)
         assert command(lead_pm, 1, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 3.0, 0.0).result == mavlink.MAV_RESULT_ACCEPTED
         n2 = ned(tel)[0]
         stick_end = time.monotonic() + 2.0

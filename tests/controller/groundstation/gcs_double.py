@@ -1,8 +1,8 @@
 """A small deterministic in-memory vehicle behind a real GroundLink, for the protocol tests.
 
 ``KinematicVehicle`` is the project's ``CommandedVehicle`` (PX4-like mode logic, a ready
-``VehicleCommands``) on point-mass kinematics: each axis moves towards the target at up to
-2 m/s, in 50 Hz steps.
+``VehicleCommands``) on point-mass kinematics: each axis moves towards the set-point at up to
+2 m/s, in 50 Hz steps, and the heading is the heading set-point.
 It is a stand-in for the controller process so that the ground-station protocols can be
 tested alone against real clients over real UDP; the full fleet (FMU plants, gateways and the
 controller process) is tested with the runner in tests/system.
@@ -43,17 +43,17 @@ class KinematicVehicle(CommandedVehicle):
     def step(self) -> None:
         self.t += DT
         if self.armed and self.in_air:
-            self.velocity = np.clip(self.gain * (self.target - self.position), -SPEED, SPEED)
+            self.velocity = np.clip(self.gain * (self.setpoint - self.position), -SPEED, SPEED)
             self.position = self.position + self.velocity * DT
         else:
             self.velocity = np.zeros(3)
-        self.update(self.t, self.position, self.velocity)
+        self.update(self.t, self.position, self.velocity, self.yaw_setpoint)
 
     def snapshot(self) -> VehicleSnapshot:
         omega = HOVER_OMEGA if (self.armed and self.in_air) else (100.0 if self.armed else 0.0)
         return VehicleSnapshot(
             sysid=self.sysid, t_sim=self.t, position=self.position, velocity=self.velocity,
-            euler=[0.0, 0.0, self.yaw or 0.0], quaternion=[1.0, 0.0, 0.0, 0.0], rates=[0.0, 0.0, 0.0],
+            euler=[0.0, 0.0, self.yaw_setpoint or 0.0], quaternion=[1.0, 0.0, 0.0, 0.0], rates=[0.0, 0.0, 0.0],
             t_wall=time.monotonic(), rotor_speeds=[omega] * 4, **self.snapshot_fields(),
         )
 
@@ -71,16 +71,21 @@ def _recorded(name: str, label: str):
 _LABELS = {"return_to_launch": "rtl", "offboard_setpoint": "setpoint", "manual_input": "manual"}
 for _name in ("arm", "disarm", "takeoff", "land", "return_to_launch", "set_mode", "formation_start", "formation_stop",
               "formation_shape", "offboard_setpoint", "manual_input", "mission_set", "mission_clear", "reposition",
-              "mission_set_current"):
+              "mission_set_current", "land_start", "change_speed", "set_home"):
     setattr(KinematicVehicle, _name, _recorded(_name, _LABELS.get(_name, _name)))
 
 
 class VehicleLoop:
-    """Runs GroundLink + KinematicVehicle in a thread at 50 Hz, as the controller process would."""
+    """Runs GroundLink + KinematicVehicle in a thread at 50 Hz, as the controller process would.
 
-    def __init__(self, link: GroundLink, vehicle: KinematicVehicle) -> None:
+    ``speed`` simulation steps per wall-clock tick run the vehicle that much faster than real
+    time (as a lockstep run does); the link's streams and timeouts stay on the wall clock.
+    """
+
+    def __init__(self, link: GroundLink, vehicle: KinematicVehicle, speed: int = 1) -> None:
         self.link = link
         self.vehicle = vehicle
+        self.speed = speed
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -91,7 +96,8 @@ class VehicleLoop:
             while not self._stop.is_set():
                 with self.lock:
                     self.link.poll()
-                    self.vehicle.step()
+                    for _ in range(self.speed):
+                        self.vehicle.step()
                     self.link.publish(self.vehicle.snapshot())
                 time.sleep(DT)
         except BaseException as exc:  # surfaced by the fixture after the test
@@ -116,11 +122,11 @@ def add_gain_param(link: GroundLink, vehicle: KinematicVehicle) -> None:
                                   ParamKind.INT, 0, 1, "", "formation shape"))
 
 
-def start_vehicle(sysid: int, offset: int, **link_kwargs) -> tuple[GroundLink, KinematicVehicle, VehicleLoop]:
+def start_vehicle(sysid: int, offset: int, speed: int = 1, **link_kwargs) -> tuple[GroundLink, KinematicVehicle, VehicleLoop]:
     vehicle = KinematicVehicle(sysid, start=(0.0, 0.0, 0.0), leader=(sysid == 1))
     link = GroundLink(sysid, vehicle, offset=offset, **link_kwargs)
     add_gain_param(link, vehicle)
-    loop = VehicleLoop(link, vehicle).start()
+    loop = VehicleLoop(link, vehicle, speed).start()
     return link, vehicle, loop
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from gcs_double import KinematicVehicle
 from quadcosim.controller.groundstation.px4_modes import AutoSubMode, MainMode
+from quadcosim.controller.groundstation.rtl import RtlPhase
 from quadcosim.controller.groundstation.vehicle_api import LandedState, ManualInput, MissionCommand, MissionItem, OffboardSetpoint
 
 NAN3 = np.full(3, np.nan)
@@ -41,13 +42,17 @@ def test_takeoff_needs_arming_and_ends_in_hold():
 
 def test_return_to_launch_flies_home_then_lands_and_disarms():
     veh = airborne()
+    veh.settings.rtl_return_alt = 8.0  # PX4's 60 m would be a long climb for this test
     veh.target = np.array([12.0, -4.0, -5.0])
     fly(veh, 15.0)
-    assert veh.return_to_launch().accepted
-    fly(veh, 30.0, until=lambda v: not v.armed)
-    assert veh.landed == LandedState.ON_GROUND and not veh.armed
+    assert veh.return_to_launch().accepted and veh.rtl_phase == RtlPhase.CLIMB
+    landed_at = fly(veh, 40.0, until=lambda v: v.landed == LandedState.ON_GROUND)
+    assert veh.armed  # COM_DISARM_LAND: 2 s after the touch-down
+    disarmed_at = fly(veh, 5.0, until=lambda v: not v.armed)
+    assert disarmed_at - landed_at == pytest.approx(veh.settings.disarm_land, abs=0.03)
     assert veh.position == pytest.approx([2.0, 3.0, 0.0], abs=0.5)
     assert not veh.land().accepted  # already down
+    assert "Return: start return at 8 m above home" in veh.snapshot_fields()["notices"]
 
 
 def test_mission_items_in_order_with_hold_and_speed_change():
@@ -105,7 +110,7 @@ def test_followers_refuse_offboard_and_joystick():
 
 def test_position_mode_sticks_move_the_target_in_the_heading_frame():
     veh = airborne()
-    veh.yaw = math.pi / 2  # facing east
+    veh.yaw_setpoint = math.pi / 2  # facing east
     assert veh.set_mode(MainMode.POSCTL, 0).accepted
     start = veh.target.copy()
     veh.manual_input(ManualInput(pitch=1.0, roll=0.0, throttle=1.0, yaw=0.0))

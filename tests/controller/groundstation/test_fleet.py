@@ -139,16 +139,18 @@ def test_land_disarms_the_leader_then_each_follower_on_the_ground(scenario):
     assert team.snapshot_fields(0)["landed_state"] == LandedState.LANDING
     assert planner.leader_target[2] == 0.0  # down to the ground under the leader
 
-    def down(t, refs, ps):  # the leader is on the ground at once, the followers 2 s later
+    def down(t, refs, ps):  # the leader is on the ground at once, the followers 4 s later
         out = [r.position.copy() for r in refs]
         out[0][2] = 0.0
-        if t > 3.0:
+        if t > 5.0:
             out[1][2] = out[2][2] = 0.0
         return out
 
     _fly(planner, team, t + DT, 2.0, down)
-    assert planner.armed == [False, True, True]
+    assert planner.armed == [True, True, True]  # on the ground, disarming COM_DISARM_LAND (2 s) later
     _fly(planner, team, 2.0 + DT, 4.0, down)
+    assert planner.armed == [False, True, True]
+    _fly(planner, team, 4.0 + DT, 6.0, down)
     assert planner.armed == [False, False, False]
     assert [team.snapshot_fields(i)["landed_state"] for i in range(3)] == [LandedState.ON_GROUND] * 3
     assert leader.arm(False).accepted and planner.armed == [True, True, True]

@@ -339,8 +339,10 @@ def test_auto_disarm_counts_idle_time_on_the_ground():
     assert ad.check(10.0, True, ground)
     assert not ad.check(10.1, True, ground)  # once, then counting again
     assert not ad.check(15.0, True, LandedState.TAKEOFF) and not ad.check(30.0, True, air)
-    assert not ad.check(31.0, True, ground) and not ad.check(40.9, True, ground) and ad.check(41.0, True, ground)
-    assert not ad.check(50.0, False, ground) and not ad.check(70.0, True, ground) and not ad.check(79.0, True, ground)
+    # landed after a flight: COM_DISARM_LAND's business, not the pre-flight timeout's
+    assert not ad.check(31.0, True, ground) and not ad.check(60.0, True, ground)
+    assert not ad.check(61.0, False, ground)  # disarmed: the next arming counts again
+    assert not ad.check(70.0, True, ground) and not ad.check(79.9, True, ground) and ad.check(80.0, True, ground)
     off = AutoDisarm(timeout=0.0)
     assert not any(off.check(t, True, ground) for t in (0.0, 100.0, 1000.0))
 

@@ -65,7 +65,7 @@ def test_connect_checks_ground_stations_make(vehicle, gcs):
     version = wait_for(gcs, "AUTOPILOT_VERSION")
     assert version.capabilities == CAPABILITIES
     fence_rally = mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-    assert version.capabilities & fence_rally == fence_rally  # stored and returned (not enforced)
+    assert version.capabilities & fence_rally == fence_rally  # fences enforced, rally points stored
     assert not version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP
     for mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
         gcs.mav.mission_request_list_send(1, 1, mission_type)
@@ -169,7 +169,8 @@ def test_parameters_live(vehicle, gcs):
         msg = wait_for(gcs, "PARAM_VALUE")
         assert msg is not None, f"only {sorted(names)} of {first.param_count}"
         names.add(msg.param_id)
-    assert {"FORM_KP", "FORM_SHAPE", "MIS_TAKEOFF_ALT", "COM_OF_LOSS_T"} <= names
+    assert {"FORM_KP", "FORM_SHAPE", "MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "RTL_RETURN_ALT", "GF_ACTION", "MPC_YAW_MODE",
+            "NAV_RCL_ACT", "NAV_DLL_ACT", "COM_DL_LOSS_T", "BAT1_N_CELLS", "SYS_AUTOSTART", "MAV_TYPE"} <= names
     gcs.mav.param_set_send(1, 1, b"FORM_KP", 2.5, mavlink.MAV_PARAM_TYPE_REAL32)
     assert _param(gcs, "FORM_KP").param_value == 2.5 and veh.gain == 2.5
     gcs.mav.param_set_send(1, 1, b"FORM_KP", 99.0, mavlink.MAV_PARAM_TYPE_REAL32)  # out of range
@@ -182,8 +183,18 @@ def test_parameters_live(vehicle, gcs):
     assert veh.formation["shape"] == 1
     gcs.mav.param_request_read_send(1, 1, b"", link.params.index("MIS_TAKEOFF_ALT"))
     assert _param(gcs, "MIS_TAKEOFF_ALT").param_value == 2.5
+    # PX4's answers to what it cannot serve (mavlink_parameters.cpp)
     gcs.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
-    assert statustext(gcs, "unknown parameter NO_SUCH_PARAM") is not None
+    text = statustext(gcs, "[pm] unknown param: NO_SUCH_PARAM")
+    assert text is not None and text.severity == mavlink.MAV_SEVERITY_INFO
+    gcs.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+    assert wait_for(gcs, "PARAM_VALUE", 1.0, lambda m: m.param_id == "NO_SUCH_PARAM") is None  # no answer at all
+    gcs.mav.param_request_read_send(1, 1, b"", len(link.params) + 5)
+    assert statustext(gcs, f"[pm] unknown param ID: {len(link.params) + 5}") is not None
+    gcs.mav.param_set_send(1, 1, b"FORM_SHAPE", 0.0, mavlink.MAV_PARAM_TYPE_REAL32)  # an INT32 parameter
+    assert statustext(gcs, "[pm] param types mismatch param: FORM_SHAPE") is not None and veh.formation["shape"] == 1
+    gcs.mav.param_set_send(1, 1, b"NAV_RCL_ACT", struct.unpack("<f", struct.pack("<i", 4))[0], mavlink.MAV_PARAM_TYPE_INT32)
+    assert statustext(gcs, "NAV_RCL_ACT = 4 is not one of 1, 2, 3") is not None and link.settings.rcl_action == 2
 
 
 def _upload(gcs, items: list[tuple], mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> int:
@@ -497,7 +508,7 @@ def test_geofence_and_rally_points_stored_and_returned(vehicle, gcs):
     fence.append((glob, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 7.5, 0, round(corners[0][0] * 1e7),
                   round(corners[2][1] * 1e7), 0.0))
     assert _upload(gcs, fence, fence_type) == mavlink.MAV_MISSION_ACCEPTED
-    assert statustext(gcs, "not enforced") is not None
+    assert statustext(gcs, "geofence stored (5 items)") is not None
     rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     rally = [(rel, mavlink.MAV_CMD_NAV_RALLY_POINT, 0, 0, round(corners[1][0] * 1e7), round(corners[1][1] * 1e7), 12.0)]
     assert _upload(gcs, rally, rally_type) == mavlink.MAV_MISSION_ACCEPTED
@@ -514,6 +525,7 @@ def test_geofence_and_rally_points_stored_and_returned(vehicle, gcs):
         == mavlink.MAV_MISSION_INVALID_PARAM1
     assert _upload(gcs, [(rel, mavlink.MAV_CMD_NAV_RALLY_POINT, 0, 0, 0, 0, NAN)], rally_type) \
         == mavlink.MAV_MISSION_INVALID_PARAM7
+    assert _upload(gcs, fence[:3], fence_type) == mavlink.MAV_MISSION_INVALID  # 3 of a 4-vertex polygon
     assert len(link.mission.stored[fence_type]) == 5 and len(link.mission.stored[rally_type]) == 1
     # clear one type, then all
     gcs.mav.mission_clear_all_send(1, 1, rally_type)
@@ -559,7 +571,10 @@ def test_reposition_flies_the_leader_to_a_global_position(vehicle, gcs):
                              -1, 1, 0, NAN, commands.INT_UNSET, commands.INT_UNSET, 5.0)
     ack = wait_for(gcs, "COMMAND_ACK", condition=lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    assert veh.target == pytest.approx([4.0, -3.0, -5.0], abs=0.02) and veh.yaw == pytest.approx(math.pi / 2)
+    # no yaw: MPC_YAW_MODE 0 (towards the waypoint), which is straight up here: the heading stays
+    assert veh.target == pytest.approx([4.0, -3.0, -5.0], abs=0.02) and veh.yaw is None
+    assert wait_for(gcs, "LOCAL_POSITION_NED", 5.0, lambda m: abs(m.z + 5.0) < 0.05) is not None
+    assert veh.yaw_setpoint == pytest.approx(math.pi / 2)
     # NaN altitude keeps it; a new north/east and a speed
     lat2, lon2, _ = ned_to_geodetic([-2.0, 1.0, 0.0], DEFAULT_ORIGIN)
     gcs.mav.command_int_send(1, 1, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
@@ -569,10 +584,14 @@ def test_reposition_flies_the_leader_to_a_global_position(vehicle, gcs):
     name, position, yaw, speed = [c for c in veh.calls if c[0] == "reposition"][-1]
     assert position[:2] == pytest.approx([-2.0, 1.0], abs=0.02) and math.isnan(position[2])
     assert (name, yaw, speed) == ("reposition", None, 1.5)
-    wait_for(gcs, "ATTITUDE", 5.0, lambda m: abs(m.yaw - math.pi / 2) < 1e-3)  # the double turns at once
+    # the nose turns towards the new waypoint (north-west of the vehicle), at MPC_YAWRAUTO_MAX
+    assert wait_for(gcs, "ATTITUDE", 5.0, lambda m: m.yaw > 2.0) is not None
+    assert wait_for(gcs, "LOCAL_POSITION_NED", 10.0, lambda m: math.dist((m.x, m.y), (-2.0, 1.0)) < 0.05) is not None
+    time.sleep(0.1)
+    here = veh.yaw_setpoint  # locked inside the waypoint's acceptance radius
     relative = mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE | mavlink.MAV_DO_REPOSITION_FLAGS_RELATIVE_YAW
     assert command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, relative, 0, math.pi, NAN, NAN, NAN).result == 0
-    assert veh.yaw == pytest.approx(-math.pi / 2)  # π/2 + π, wrapped to (−π, π]
+    assert veh.yaw == pytest.approx(math.remainder(here + math.pi, math.tau), abs=1e-3)  # wrapped to (−π, π]
     assert veh.target == pytest.approx([-2.0, 1.0, -5.0], abs=0.02)
     # malformed or unsafe: DENIED with a reason
     bad_lat = command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, 123.0, lon, NAN)
