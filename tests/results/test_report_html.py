@@ -4,37 +4,16 @@ from __future__ import annotations
 
 import base64
 import re
-import subprocess
-import sys
-import tomllib
 from html.parser import HTMLParser
-from pathlib import Path
 
 import pytest
-import tomli_w
 
 from quadcosim import cli
 from quadcosim.results import report, report_html
 from quadcosim.results.layout import ANIMATION_FILE, REPORT_HTML_FILE
 from quadcosim.results.load import load_run
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-
-
-def fly(tmp: Path, name: str, duration: float) -> Path:
-    """Fly ``scenarios/<name>.toml`` cut to ``duration`` seconds (disturbances after the cut left
-    out), without figures; its run folder."""
-    data = tomllib.loads((SCENARIOS / f"{name}.toml").read_text(encoding="utf-8"))
-    data["duration"] = duration
-    data["disturbances"] = [d for d in data.get("disturbances", []) if d["time"] + d["duration"] < duration]
-    scenario = tmp / f"{name}.toml"
-    scenario.write_text(tomli_w.dumps(data), encoding="utf-8")
-    out = tmp / "runs"
-    r = subprocess.run([sys.executable, "-m", "quadcosim.cli", "run", str(scenario), "--out", str(out),
-                        "--no-figures", "--no-progress"], check=False, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stdout + r.stderr
-    (folder,) = [p for p in out.iterdir() if p.is_dir()]
-    return folder
+from short_flights import fly
 
 
 class Page(HTMLParser):
