@@ -12,7 +12,12 @@ first 10 s):
 - the step-to-step change of the pitch reference ``theta_ref`` (its saw-tooth);
 - the altitude error ``z − z_ref``: peak to peak (the limit cycle's amplitude).
 
-Run: ``python bench/state_sources.py`` (about 20 s of flights on an idle 2-core machine).
+Then, with ``--metrics``, each paper scenario flown on each state source (ANFIS): the leader's
+tracking RMSE, the followers' formation RMSE after convergence, the minimum separation, the
+closest approach to an obstacle and the longest disturbance rejection time (``metrics.json``).
+
+Run: ``python bench/state_sources.py [--metrics]`` (about 20 s of flights on an idle 2-core
+machine; ``--metrics`` about 2 minutes more).
 """
 
 from __future__ import annotations
@@ -29,6 +34,30 @@ def cruise(frame, speed: float):
     vref = np.gradient(frame["x_ref"].to_numpy(), frame.index.to_numpy())
     keep = (np.abs(vref - speed) < 0.01 * speed) & (frame.index.to_numpy() > 10.0)
     return frame[keep]
+
+
+PAPER = ("paper_scenario1", "paper_scenario2_static", "paper_scenario2_moving", "paper_disturbance")
+
+
+def metrics_table(tmp: str) -> None:
+    """The paper scenarios' headline metrics on each state source (ANFIS inner loop)."""
+    import quadcosim
+
+    root = os.path.join(os.path.dirname(__file__), "..", "scenarios")
+    print(f"\n{'scenario':<24}{'state source':<14}{'leader RMSE [m]':>16}{'formation RMSE [m]':>19}"
+          f"{'min sep. [m]':>13}{'obstacle [m]':>13}{'rejection [s]':>14}")  # fmt: skip
+    for name in PAPER:
+        base = quadcosim.load_scenario(os.path.join(root, f"{name}.toml"))
+        for source in ("ground_truth", "hil_state"):
+            m = quadcosim.run(quadcosim.replace_in(base, state_source=source), out=tmp, figures=False).metrics
+            rmse = [f["rmse_after_convergence_m"] for f in m["formation"]["followers"].values()]
+            rmse = max((r for r in rmse if r is not None), default=float("nan"))
+            obstacles = [o["min_distance_m"] for o in (m.get("obstacles") or {}).get("obstacles", {}).values()]
+            rejection = [d["rejection_time_s"] for d in m.get("disturbances") or [] if d.get("rejection_time_s") is not None]
+            fmt = lambda v: f"{v:.4g}" if v == v else "-"  # noqa: E731
+            print(f"{name:<24}{source:<14}{fmt(m['vehicles']['leader']['tracking_rmse_m']['xyz']):>16}{fmt(rmse):>19}"
+                  f"{fmt(m['separation']['min_distance_m']):>13}{fmt(min(obstacles, default=float('nan'))):>13}"
+                  f"{fmt(max(rejection, default=float('nan'))):>14}")  # fmt: skip
 
 
 def main() -> int:
@@ -49,6 +78,8 @@ def main() -> int:
                 z = (c["z"] - c["z_ref"]).to_numpy()
                 print(f"{source:<14}{inner:<14}{u3.mean():>12.5f}{u3.std():>10.5f}{u3.std() / abs(u3.mean()):>10.1%}"
                       f"{u2.std():>10.5f}{np.ptp(dth):>12.2e}{np.ptp(z):>15.2e}{len(c):>7}")  # fmt: skip
+        if "--metrics" in sys.argv[1:]:
+            metrics_table(tmp)
     print(f"load {os.getloadavg()[0]:.2f} at the end")
     return 0
 
