@@ -14,6 +14,7 @@ quadcosim.fmu         the quadrotor plant as an FMI 2.0 co-simulation FMU (C), a
 quadcosim.gateway     simulated vehicles on MAVLink (simulator side of PX4's HIL interface)
 quadcosim.controller  control laws (pure numpy) and the autopilot processes around them
 quadcosim.flight      flying a scenario end to end (the runner and its processes)
+quadcosim.campaign    many runs of a scenario, varied, on Dask distributed, and their statistics
 quadcosim.results     the results folder: telemetry, logs, metrics, figures, reports
 quadcosim.scenarios   scenario and vehicle definitions (data)
 """
@@ -21,7 +22,7 @@ quadcosim.scenarios   scenario and vehicle definitions (data)
 __version__ = "0.1.0"
 
 #: names of the Python interface, imported on first use so that ``import quadcosim.core`` stays light
-_API = ("Run", "run", "load", "load_scenario", "replace_in")
+_API = ("Run", "run", "load", "load_scenario", "replace_in", "run_campaign")
 
 
 def __getattr__(name: str):

@@ -29,7 +29,7 @@ from quadcosim.results import layout
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["Run", "run", "load", "load_scenario", "replace_in"]
+__all__ = ["Run", "run", "load", "load_scenario", "replace_in", "run_campaign"]
 
 
 class Run:
@@ -231,3 +231,13 @@ def load(folder: str | Path) -> Run:
 
     merge_leftovers(folder)
     return Run(folder)
+
+
+def run_campaign(file: str | Path | None = None, **options: Any):
+    """Run a campaign file on Dask, as ``quadcosim campaign`` does; returns its result (the
+    campaign folder with ``runs.parquet`` and the report). Options: those of
+    :func:`quadcosim.campaign.engine.run_campaign` (``out``, ``scheduler``, ``workers``,
+    ``resume``, ``runs``, ``progress``)."""
+    from quadcosim.campaign.engine import run_campaign as run_it
+
+    return run_it(file, **options)

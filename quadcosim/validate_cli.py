@@ -11,11 +11,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from quadcosim.campaign.cli import validate_campaign_files
+from quadcosim.campaign.schema import is_campaign_file
 from quadcosim.core.schema.scenario import ScenarioError, dump_scenario, load_scenario
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML file(s)")
+    parser.add_argument("files", nargs="+", metavar="FILE", help="scenario or campaign TOML file(s)")
     parser.add_argument("--dump", action="store_true",
                         help="also print each valid scenario with every default filled in")
 
@@ -24,6 +26,9 @@ def validate_files(files: list[str], dump: bool = False) -> int:
     """Validate each file; return 0 if all are valid, 2 otherwise (output goes to stdout/stderr)."""
     status = 0
     for name in files:
+        if is_campaign_file(name):  # a [campaign] table: a campaign file (quadcosim.campaign.schema)
+            status = max(status, validate_campaign_files([name], dump))
+            continue
         try:
             scenario = load_scenario(name)
         except ScenarioError as exc:

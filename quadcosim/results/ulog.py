@@ -726,7 +726,9 @@ def _parameters(f: _Flight) -> list[bytes]:
     s = f.scenario
     if s is not None:
         # the co-simulation's own settings (not PX4 parameters): QCS_ prefix
-        params += [("QCS_DT", float(s.dt)), ("QCS_DECIMATION", int(s.results.decimation)), ("QCS_SEED", int(s.seed))]
+        params += [("QCS_DT", float(s.dt)), ("QCS_DECIMATION", int(s.results.decimation))]
+        if s.seed < 2**31:  # a ULog parameter is an int32; the INFO message "seed" holds any seed
+            params.append(("QCS_SEED", int(s.seed)))
         if f.vehicle.role != "obstacle":
             params += [("MPC_XY_CRUISE", float(s.path.speed)), ("MPC_XY_VEL_MAX", float(s.path.velocity_limit))]
     return [parameter(name, value) for name, value in params]
@@ -745,7 +747,7 @@ def _infos(f: _Flight) -> list[bytes]:
         ("vehicle_name", v.name), ("vehicle_role", v.role), ("scenario", run),
     ]  # fmt: skip
     if s is not None:
-        items.append(("sim_epoch_utc", s.epoch.isoformat()))
+        items += [("sim_epoch_utc", s.epoch.isoformat()), ("seed", str(s.seed))]
     return [info(k, val) for k, val in items]
 
 

@@ -440,3 +440,14 @@ def test_other_telemetry_rates_and_lengths(run, tmp_path, dt, rows):
         first = np.flatnonzero(np.r_[True, slots[1:] != slots[:-1]])
         got = log.get_dataset(topic).data["timestamp"].astype(np.int64)
         assert np.array_equal(got, np.maximum(stamps[first], 1)), topic
+
+
+def test_a_seed_beyond_int32_goes_to_the_info_messages_only(run, tmp_path):
+    from quadcosim.core.schema.scenario import replace_in
+
+    big = replace_in(run.scenario, seed=2**40 + 3)
+    path = write_ulog(tmp_path / "big.ulg", run.vehicle("leader"), big)
+    log = ULog(str(path))
+    assert log.msg_info_dict["seed"] == str(2**40 + 3) and "QCS_SEED" not in log.initial_parameters
+    small = ULog(str(write_ulog(tmp_path / "small.ulg", run.vehicle("leader"), run.scenario)))
+    assert small.initial_parameters["QCS_SEED"] == run.scenario.seed
