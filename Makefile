@@ -14,7 +14,7 @@ QUIET_EDITABLE := ignore:Editable installation:UserWarning
 .PHONY: run test bench fmu clean
 
 $(STAMP): export PYTHONWARNINGS = $(QUIET_EDITABLE)
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py $(wildcard native/*.c native/*.h)
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --upgrade pip
 	$(PIP) install -e '.[test]'

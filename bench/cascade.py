@@ -68,13 +68,21 @@ def main(argv: list[str] | None = None) -> int:
     state, ref = _state_and_ref()
     dt = 0.004
     print(f"# bench/cascade.py — {time.strftime('%Y-%m-%d %H:%M')} — µs per call, best of {r} × {n} calls")
+    from quadcosim.controller.laws.cascade import Cascade
+    from quadcosim.controller.laws.native import CompiledCascade
+
+    s_floats, r_floats = state.values(), ref.values()
     for inner in ("anfis", "backstepping"):
         c = build_cascade("icra2005", inner)
-        t_step = _best(lambda c=c: c.step(state, ref, dt), n, r)
-        line = f"Cascade.step, {inner:<12} {t_step:6.1f} us"
-        if hasattr(c, "step_values"):
-            t_fast = _best(lambda c=c: c.step_values(state, ref, dt), n, r)
-            line += f"   Cascade.step_values (team hot path) {t_fast:6.1f} us"
+        py = build_cascade("icra2005", inner)
+        py.__class__ = Cascade  # the Python reference of the same laws (its state is its own)
+        t_step = _best(lambda c=py: c.step(state, ref, dt), n, r)
+        t_fast = _best(lambda c=py: c.step_floats(s_floats, r_floats, dt), n, r)
+        line = f"Cascade.step, {inner:<12} {t_step:6.1f} us   Cascade.step_floats (team hot path) {t_fast:6.1f} us"
+        if isinstance(c, CompiledCascade):
+            t_c = _best(lambda c=c: c.step_floats(s_floats, r_floats, dt), n, r)
+            t_o = _best(lambda c=c: c.step(state, ref, dt), n, r)
+            line += f"   compiled: step_floats {t_c:6.2f} us, step {t_o:6.1f} us"
         print(line)
 
     home = Home()

@@ -27,7 +27,7 @@ import socket
 import statistics
 import sys
 import time
-from dataclasses import replace
+from quadcosim.gateway.config import replace
 from pathlib import Path
 
 from quadcosim.core.link import framing, messages
@@ -80,12 +80,14 @@ def _connect_links(ports: list[int], sysids: list[int]) -> list[tuple[socket.soc
     """Connect an autopilot link to each gateway port (retrying until it listens): socket, parser, encoder."""
     links = []
     for port, sysid in zip(ports, sysids):
-        for _ in range(500):
+        for _ in range(3000):  # the gateway process starts (loads the FMU) within 30 s
             try:
                 s = socket.create_connection(("127.0.0.1", port))
                 break
             except OSError:
                 time.sleep(0.01)
+        else:
+            raise RuntimeError(f"no gateway listens on port {port} after 30 s")
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         parser = framing.FrameParser(accept_sysid=sysid, accept_msgids=(messages.MSG_HIL_STATE_QUATERNION,))
         links.append((s, parser, framing.Encoder(sysid, messages.AUTOPILOT_COMPONENT_ID)))
@@ -156,6 +158,7 @@ class _Timer:
 def one_vehicle(fmu, steps: int, instrument: bool, out: str | None = None) -> tuple[float, dict[str, float]]:
     """Steps/s of one vehicle in this process; with ``instrument``, time by category [s];
     with ``out``, telemetry CSV and tlog written there."""
+    from quadcosim.gateway import native
     from quadcosim.gateway import server as srv
     from quadcosim.gateway import vehicle as veh
 
@@ -165,7 +168,10 @@ def one_vehicle(fmu, steps: int, instrument: bool, out: str | None = None) -> tu
     ap = mp.Process(target=_autopilot, args=([4560 + offset], [1], hover))
     timer = _Timer()
     saved = []
+    compiled = native.NATIVE
     if instrument:
+        # the shares are those of the Python reference's step (the compiled one is one C call per event)
+        native.NATIVE = False
         targets = [
             (veh.Plant, "step", "fmpy (plant step)"),
             (veh.VehicleSim, "sensor_frames", "MAVLink encode (+ sensor models)"),
@@ -222,13 +228,14 @@ def one_vehicle(fmu, steps: int, instrument: bool, out: str | None = None) -> tu
     finally:
         for cls, name, fn in saved:
             setattr(cls, name, fn)
+        native.NATIVE = compiled
         if instrument:
             srv.select.poll = orig_poll
         ap.join()
     n = summary["vehicles"][0]["counters"]["steps"]
     if instrument:
         # recv includes decode; report them apart
-        timer.total["sockets (recv)"] -= timer.total.get("MAVLink decode", 0.0)
+        timer.total["sockets (recv)"] = timer.total.get("sockets (recv)", 0.0) - timer.total.get("MAVLink decode", 0.0)
         timer.total["total wall"] = wall
     return n / wall, timer.total
 
@@ -364,7 +371,7 @@ def main(argv=None) -> int:
           f"{1e6 / best_on:.1f} µs per step")
     _, shares = one_vehicle(fmu, args.steps, True)
     wall = shares.pop("total wall")
-    print(f"where the gateway's time goes (instrumented run, {wall:.2f} s wall, {args.steps} steps; instrumentation adds overhead):")
+    print(f"where the Python reference gateway's time goes (instrumented run, {wall:.2f} s wall, {args.steps} steps; instrumentation adds overhead; the compiled step is one C call):")
     accounted = 0.0
     for k, v in sorted(shares.items(), key=lambda kv: -kv[1]):
         accounted += v

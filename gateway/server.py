@@ -20,6 +20,13 @@ Idle work
     Telemetry rows are held as numbers and formatted into the CSV a couple of rows at a time
     whenever no autopilot is waiting (or when the batch is full, and at exit), so the
     formatting does not sit between an answer and the next frames.
+Compiled step
+    With the compiled paths (:mod:`.native`; ``QUADCOSIM_NATIVE=0`` keeps the Python reference)
+    one call serves a poll's events for every vehicle: the usual answers read and applied, the
+    plants stepped, the frames sent; what it leaves (connections, hang-ups, unusual bytes, a
+    full socket) is served here as before. Waits spin only while it pays, and never in real
+    time (:class:`quadcosim.core.waiting.Waiter`); in real time the answers are read at each
+    step's deadline, so they wake nobody.
 
 An autopilot that disconnects is waited for: the next one to connect gets the current sensor
 frames and the run goes on. A second connection replaces the first. Output that the autopilot
@@ -55,6 +62,7 @@ from quadcosim.core import waiting
 
 from .config import GatewayConfig
 from .control import ControlError, LineBuffer, RealTimeControl
+from .native import make_fleet, make_vehicle_sim
 from .vehicle import VehicleSim
 
 log = logging.getLogger(__name__)
@@ -83,10 +91,11 @@ class _Link:
 
     __slots__ = ("sim", "listener", "client", "outbox", "last_send", "last_progress", "connected_once", "done", "sent_step",
                  "dropped_sends", "end_step", "held", "client_since", "client_valid0", "refused_connections",
-                 "held_connections", "silent_dropped")  # fmt: skip
+                 "held_connections", "silent_dropped", "index")  # fmt: skip
 
-    def __init__(self, sim: VehicleSim, listener: socket.socket, end_time: float | None) -> None:
+    def __init__(self, sim: VehicleSim, listener: socket.socket, end_time: float | None, index: int = 0) -> None:
         self.sim = sim
+        self.index = index  # in the server's links
         #: first step index at the end time (None: no end), see end_step
         self.end_step = end_step(end_time, sim.dt, sim.dt_usec)
         self.listener = listener
@@ -115,6 +124,44 @@ class _Link:
     def client_answered(self) -> bool:
         """Whether the attached autopilot has sent a valid message since it connected."""
         return self.valid_messages() > self.client_valid0
+
+
+class _CoreLinkField:
+    """A field of :class:`_NativeLink` kept in its vehicle's compiled Core (the Fleet reads it)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, owner=None):  # noqa: ANN001
+        return self if obj is None else getattr(obj.sim._core, self.name)
+
+    def __set__(self, obj, value) -> None:  # noqa: ANN001
+        setattr(obj.sim._core, self.name, value)
+
+
+class _NativeLink(_Link):
+    """A :class:`_Link` whose per-step fields live in its vehicle's Core, so that the compiled
+    Fleet serves it (see :mod:`.native`)."""
+
+    __slots__ = ("_outbox",)
+    last_send = _CoreLinkField("last_send")
+    last_progress = _CoreLinkField("last_progress")
+    sent_step = _CoreLinkField("sent_step")
+    done = _CoreLinkField("done")
+
+    def __init__(self, sim: VehicleSim, listener: socket.socket, end_time: float | None, index: int = 0) -> None:
+        self._outbox = b""
+        super().__init__(sim, listener, end_time, index)
+        sim._core.end_step = -1 if self.end_step is None else self.end_step
+
+    @property
+    def outbox(self) -> bytes:
+        return self._outbox
+
+    @outbox.setter
+    def outbox(self, data: bytes) -> None:
+        self._outbox = data
+        self.sim._core.outbox_empty = not data
 
 
 def end_step(end_time: float | None, dt: float, dt_usec: int) -> int | None:
@@ -167,29 +214,43 @@ class _Server:
         self.stop = stop or threading.Event()
         self.links: list[_Link] = []
         self.poller = waiting.make_poller()
+        #: lockstep waits spin while it pays (quadcosim.core.waiting); real time never spins
+        self.waiter = waiting.Waiter(self.poller, config.spin_wait if config.mode == "lockstep" else 0.0)
+        #: what a client socket is polled for: its bytes in lockstep; in real time nothing but a
+        #: hang-up (its answers are read at each step's deadline, so they wake nobody)
+        self._client_mask = select.POLLIN if config.mode == "lockstep" else 0
         self.fds: dict[int, tuple[str, _Link | None]] = {}
         self._clients: dict[int, _Link] = {}  # the "client" entries of fds, by descriptor
         #: the links holding connections behind their attached one (looked at every loop, so not all links)
         self._holding: set[_Link] = set()
         self.started = time.monotonic()
         self.control = RealTimeControl(config.speed)
+        #: real time: steps taken more than one period after they were due, and the latest [s wall]
+        self.late_steps = 0
+        self.max_late = 0.0
         self.on_control = on_control
         self.control_fd = control_fd
         self._lines = LineBuffer()
         if control_fd is not None:
             self.fds[control_fd] = ("control", None)
             self.poller.register(control_fd, select.POLLIN)
+        #: the compiled step of every vehicle (None: the reference's Python loop), see .native
+        self.fleet = None
         try:
+            sims = []
             for v in config.vehicles:
-                sim = VehicleSim(v, config, fmu_path)
+                sim = make_vehicle_sim(v, config, fmu_path)
+                sims.append(sim)
                 try:
                     listener = _listen(config.bind, v.port(config.port_offset))
                 except BaseException:
                     sim.close()
                     raise
-                link = _Link(sim, listener, config.end_time)
+                kind = _NativeLink if hasattr(sim, "_core") else _Link
+                link = kind(sim, listener, config.end_time, len(self.links))
                 self.links.append(link)
                 self._register(listener, "listen", link, select.POLLIN)
+            self.fleet = make_fleet(sims)
         except BaseException:
             self.close()
             raise
@@ -214,6 +275,8 @@ class _Server:
         except (KeyError, ValueError):
             pass
         sock.close()
+        if self.fleet is not None:
+            self.fleet.set_fd(link.index, -1)
         link.outbox = b""
         link.sim.parser.reset()
         link.sim.counters["disconnects"] += 1
@@ -276,7 +339,9 @@ class _Server:
         link.last_progress = time.monotonic()
         link.client_since = link.last_progress
         link.client_valid0 = link.valid_messages()
-        self._register(sock, "client", link, select.POLLIN)
+        self._register(sock, "client", link, self._client_mask)
+        if self.fleet is not None:
+            self.fleet.set_fd(link.index, sock.fileno())
         log.info("%s: autopilot connected from %s:%d", link.sim.label, *addr)
         if link.done:
             return
@@ -304,7 +369,7 @@ class _Server:
             return
         if n < len(data):
             link.outbox = data[n:]
-            self.poller.modify(sock.fileno(), select.POLLIN | select.POLLOUT)
+            self.poller.modify(sock.fileno(), self._client_mask | select.POLLOUT)
         link.last_send = time.monotonic() if now is None else now
 
     def _flush(self, link: _Link) -> None:
@@ -320,7 +385,7 @@ class _Server:
             return
         link.outbox = link.outbox[n:]
         if not link.outbox:
-            self.poller.modify(sock.fileno(), select.POLLIN)
+            self.poller.modify(sock.fileno(), self._client_mask)
 
     def _send_current(self, link: _Link) -> None:
         """Lockstep: the frames of the current step (built once; a repeat counts as a re-send)."""
@@ -427,12 +492,22 @@ class _Server:
         next_check = 0.0
         clients = self._clients
         clock = time.monotonic
+        wait = self.waiter.poll
+        fleet = self.fleet
         while running and not self.stop.is_set():
             now = clock()
             if now >= next_check:
                 self._lockstep_timeouts()
+                self._drain_rows()
                 next_check = now + period
-            events = waiting.poll(self.poller, (next_check - now) * 1000.0, cfg.spin_wait)
+            events = wait((next_check - now) * 1000.0)
+            if fleet is not None:
+                # every vehicle's usual answer, step, frames and send in one compiled call; the rest here
+                slow, newly_done = fleet.service(events, now)
+                running -= newly_done
+                for item in slow:
+                    running -= self._serve_slow(item, now)
+                continue
             for fd, event in events:
                 # The usual event, an autopilot's bytes and nothing else, goes straight to _read.
                 link = clients.get(fd) if event == select.POLLIN else None
@@ -453,6 +528,51 @@ class _Server:
                     if end is not None and sim.step_index >= end:  # _end_reached(link)
                         link.done = True
                         running -= 1
+
+    def _serve_event(self, fd: int, event: int, now: float) -> int:
+        """One poll event served by the Python loop (what the compiled Fleet leaves to it);
+        returns 1 when it ended its vehicle's flight (lockstep)."""
+        link = self._readable_client(fd, event)
+        if link is None or not self._read(link, now) or link.done:
+            return 0
+        sim = link.sim
+        if self.config.mode != "lockstep" or not sim.answered:
+            return 0
+        sim.step()
+        link.last_progress = now
+        link.sent_step = sim.step_index
+        self._send(link, sim.sensor_frames(), now)
+        if self._end_reached(link):
+            link.done = True
+            return 1
+        return 0
+
+    def _serve_slow(self, item: tuple, now: float) -> int:
+        """What the compiled Fleet leaves to Python: ``(kind, …)`` (see native/gateway_module.c);
+        returns how many vehicles it ended (lockstep)."""
+        kind = item[0]
+        if kind == "event":
+            return self._serve_event(item[1], item[2], now)
+        link = self.links[item[1]]
+        if kind == "closed":
+            self._drop_client(link, "disconnected" if item[2] == 0 else f"lost ({os.strerror(item[2])})")
+        elif kind == "send_error":
+            self._drop_client(link, f"lost ({os.strerror(item[2])})")
+        elif kind == "outbox":
+            if link.client is not None:
+                link.outbox = item[2]
+                self.poller.modify(link.client.fileno(), self._client_mask | select.POLLOUT)
+        elif kind == "send":
+            self._send(link, item[2], now)
+        elif kind == "after_end":
+            link.sim.counters["bytes_after_end"] += len(item[2])
+        return 0
+
+    def _drain_rows(self) -> None:
+        """Move the telemetry rows the compiled step made into the vehicles' spools."""
+        if self.fleet is not None:
+            for link in self.links:
+                link.sim.drain_rows()
 
     def _lockstep_timeouts(self) -> None:
         cfg = self.config
@@ -531,13 +651,41 @@ class _Server:
             else:
                 timeout = min(_POLL_CAP, max(0.0, deadline - now))
             for fd, event in poll(timeout * 1000.0):
-                link = self._readable_client(fd, event)
-                if link is not None:
+                link = self._readable_client(fd, event)  # hang-ups, connections, control lines
+                if link is not None and link.client is not None:
                     self._read(link, time.monotonic())
             now = time.monotonic()
             self._drop_silent(now)
             if paused or ctl.version != version or now < deadline:
                 continue
+            # The step is due: the answers that came since the last one (they woke nobody),
+            # then every vehicle's step, then the frames, sent in one burst so the autopilots
+            # find them together.
+            late = now - deadline
+            if late > self.max_late:
+                self.max_late = late
+            if late > period:
+                self.late_steps += 1
+            if self.fleet is not None:
+                for item in self.fleet.read_all(now):
+                    self._serve_slow(item, now)
+                for link in self.links:
+                    if not link.done and now - link.sim.last_command_wall > cfg.hold_time:
+                        link.sim.cut_motors()
+                for item in self.fleet.step_all(now):
+                    self._serve_slow(item, now)
+                k += 1
+                if k % 64 == 0:
+                    self._drain_rows()
+                behind = now - (anchor + (k - anchor_k) * period)
+                if behind > 0.25:
+                    anchor, anchor_k = now, k
+                    log.warning("real time: %.3f s behind the wall clock at step %d; the clock is re-based (speed too high for this machine?)", behind, k)
+                continue
+            for link in self.links:
+                if link.client is not None:
+                    self._read(link, now)
+            frames = []
             for link in self.links:
                 if link.done:
                     continue
@@ -545,9 +693,11 @@ class _Server:
                 if now - sim.last_command_wall > cfg.hold_time:
                     sim.cut_motors()
                 sim.step()
-                self._send(link, sim.sensor_frames())
+                frames.append((link, sim.sensor_frames()))
                 if self._end_reached(link):
                     link.done = True
+            for link, data in frames:
+                self._send(link, data, now)
             k += 1
             behind = now - (anchor + (k - anchor_k) * period)
             if behind > 0.25:
@@ -579,7 +729,8 @@ class _Server:
             s["counters"]["held_connections"] = link.held_connections
             s["counters"]["silent_dropped"] = link.silent_dropped
             out.append(s)
-        return {"mode": self.config.mode, "vehicles": out}
+        return {"mode": self.config.mode, "vehicles": out, "waiting": dict(self.waiter.counters),
+                "realtime": {"late_steps": self.late_steps, "max_late_s": self.max_late}}
 
     def close(self) -> None:
         self._close_clients()

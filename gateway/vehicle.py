@@ -25,7 +25,18 @@ from pathlib import Path
 
 import numpy as np
 
-from quadcosim.core.link.framing import Encoder, FrameParser, fast_path, single_frame
+from quadcosim.core.link.fast import (
+    Encoder,
+    FrameParser,
+    actuator_quad_reader,
+    decode_heartbeat,
+    decode_hil_actuator_quad,
+    encode_heartbeat,
+    encode_hil_gps,
+    encode_hil_sensor_values,
+    fast_path,
+    single_frame,
+)
 from quadcosim.core.link.messages import (
     MODE_FLAG_SAFETY_ARMED,
     MSG_HEARTBEAT,
@@ -33,12 +44,6 @@ from quadcosim.core.link.messages import (
     SIMULATOR_COMPONENT_ID,
     SIMULATOR_HEARTBEAT,
     Heartbeat,
-    actuator_quad_reader,
-    decode_heartbeat,
-    decode_hil_actuator_quad,
-    encode_heartbeat,
-    encode_hil_gps,
-    encode_hil_sensor_values,
 )
 from quadcosim.core.spool import RowSpool
 from quadcosim.core.vehicle import load_vehicle
@@ -136,7 +141,7 @@ class VehicleSim:
         # what the parser would deliver of the usual chunks, without it (see receive)
         self._read_answer = actuator_quad_reader(vehicle.sysid).read
         self._fast = fast_path(vehicle.sysid, accepted)
-        self.tlog = TlogWriter(vehicle.tlog, config.epoch_usec) if vehicle.tlog else None
+        self.tlog = self._open_tlog(vehicle, config) if vehicle.tlog else None
         self._csv = RowSpool(vehicle.telemetry, TELEMETRY_COLUMNS, block_rows=TELEMETRY_BATCH) if vehicle.telemetry else None
         self._csv_every = vehicle.telemetry_every
 
@@ -161,6 +166,10 @@ class VehicleSim:
             heartbeats_received=0, controls_clamped=0, controls_nonfinite=0, disarmed_answers=0,
             connections=0, disconnects=0, motor_cuts=0,
         )  # fmt: skip
+
+    def _open_tlog(self, vehicle: VehicleConfig, config: GatewayConfig):
+        """The vehicle's tlog writer (a subclass may write it another way)."""
+        return TlogWriter(vehicle.tlog, config.epoch_usec)
 
     # -- time ----------------------------------------------------------------------------------
 

@@ -12,8 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from quadcosim.core.geo import FlatEarth, Home
-from quadcosim.core.link.framing import Encoder
-from quadcosim.core.link.messages import encode_hil_state_fields, encode_odometry_fields
+from quadcosim.core.link.fast import Encoder, encode_hil_state_fields, encode_odometry_fields
 
 from .plant import OUTPUT_INDEX
 

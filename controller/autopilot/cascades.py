@@ -7,6 +7,7 @@ import logging
 
 from quadcosim.controller.laws.cascade import Cascade
 from quadcosim.controller.laws.inner_loops import make_inner_loop
+from quadcosim.controller.laws.native import compiled
 from quadcosim.controller.laws.params import NominalParams
 from quadcosim.controller.laws.position import PositionController
 from quadcosim.core.geo import Home
@@ -39,6 +40,7 @@ def make_estimator(scenario, home: Home):
 
 
 def build_cascade(vehicle: str, inner: str) -> Cascade:
-    """One vehicle's cascade: default outer loop, inner loop ``inner``, nominal params of ``vehicle``."""
+    """One vehicle's cascade: default outer loop, inner loop ``inner``, nominal params of
+    ``vehicle``; flown compiled when it can be (:func:`quadcosim.controller.laws.native.compiled`)."""
     p = nominal_params(vehicle)
-    return Cascade(p, PositionController(p), make_inner_loop(inner, p))
+    return compiled(Cascade(p, PositionController(p), make_inner_loop(inner, p)))

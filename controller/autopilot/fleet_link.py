@@ -29,6 +29,9 @@ class FleetLink:
     end_grace_usec : int, optional
         Links closed after this simulation time [µs] mark the end of the run (real time:
         :class:`RunEnded`), not a failure.
+    spin_wait : float
+        Cap of the spin before a wait blocks [s wall] (:class:`quadcosim.core.waiting.Waiter`
+        spins only while it pays); 0 for real time, which never spins.
     """
 
     def __init__(self, clients: Sequence[HilClient], frame_timeout: float = 30.0, end_grace_usec: int | None = None,
@@ -39,6 +42,7 @@ class FleetLink:
         #: real time: a link closed after this time is the end of the run, not a failure
         self.end_grace_usec = end_grace_usec
         self.poller = waiting.make_poller()
+        self.waiter = waiting.Waiter(self.poller, spin_wait)
         self.by_fd = {}
         self.index = {}
         for i, c in enumerate(self.clients):
@@ -107,7 +111,7 @@ class FleetLink:
             if waited > limit:
                 missing = ", ".join(c.name for c in clients if not c.fresh)
                 raise TimeoutError(f"no sensor frames from {missing} for {limit:g} s (t = {clients[0].t:.3f} s)")
-            for fd, _ev in waiting.poll(self.poller, min(100.0, (limit - waited) * 1000.0 + 1.0), self.spin_wait):
+            for fd, _ev in self.waiter.poll(min(100.0, (limit - waited) * 1000.0 + 1.0)):
                 c = self.by_fd[fd]
                 was_fresh = c.fresh
                 r0 = time.perf_counter()

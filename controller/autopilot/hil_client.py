@@ -40,18 +40,20 @@ from collections.abc import Sequence
 import numpy as np
 from quadcosim.controller.laws.types import VehicleState
 from quadcosim.core.geo import FlatEarth, Home, flat_earth
-from quadcosim.core.link import framing, messages
+from quadcosim.core.link import fast, messages
+from quadcosim.core.link.fast import (
+    decode_hil_gps,
+    decode_hil_sensor,
+    decode_hil_state_values,
+    decode_odometry_values,
+    encode_hil_actuator_quad,
+)
 from quadcosim.core.link.messages import (
     MSG_HEARTBEAT,
     MSG_HIL_GPS,
     MSG_HIL_SENSOR,
     MSG_HIL_STATE_QUATERNION,
     MSG_ODOMETRY,
-    decode_hil_gps,
-    decode_hil_sensor,
-    decode_hil_state_values,
-    decode_odometry_values,
-    encode_hil_actuator_quad,
 )
 
 log = logging.getLogger(__name__)
@@ -163,10 +165,10 @@ class HilClient:
         self._geo = FlatEarth(self.home)
         self.name = name or f"sysid {sysid}"
         self.sock: socket.socket | None = None
-        self.encoder = framing.Encoder(self.sysid, messages.AUTOPILOT_COMPONENT_ID)
+        self.encoder = fast.Encoder(self.sysid, messages.AUTOPILOT_COMPONENT_ID)
         accept = (MSG_HIL_SENSOR, MSG_HIL_STATE_QUATERNION, MSG_HIL_GPS, MSG_HEARTBEAT, MSG_ODOMETRY)
-        self.parser = framing.FrameParser(accept_sysid=self.sysid, accept_msgids=accept)
-        self._fast = framing.fast_path(self.sysid, accept)
+        self.parser = fast.FrameParser(accept_sysid=self.sysid, accept_msgids=accept)
+        self._fast = fast.fast_path(self.sysid, accept)
         self.closed = False
         #: time_usec of the latest complete frame set (-1: none yet)
         self.time_usec = -1
@@ -273,7 +275,7 @@ class HilClient:
 
     def feed(self, data: bytes) -> bool:
         """Decode bytes from the gateway (no socket); True when a frame set became complete."""
-        frames = framing.whole_frames(data, self._fast) if not self.parser.pending else None
+        frames = fast.whole_frames(data, self._fast) if not self.parser.pending else None
         if frames is None:
             frames = [(f.msgid, f.payload) for f in self.parser.feed(data)]
         else:
@@ -404,7 +406,7 @@ class HilClient:
             good[k] = u
             values.append(u)
         t_us = self.time_usec
-        frame = messages.encode_hil_actuator_controls(self.encoder, t_us, values, armed=armed, lockstep=lockstep)
+        frame = fast.encode_hil_actuator_controls(self.encoder, t_us, values, armed=armed, lockstep=lockstep)
         self._send(self._answer(frame, t_us, armed))
 
     def send_rotor_speeds(
@@ -445,7 +447,7 @@ class HilClient:
         heartbeat appended when one is due."""
         if t_us >= self._hb_next:
             self._hb_next = (t_us // HEARTBEAT_PERIOD_USEC + 1) * HEARTBEAT_PERIOD_USEC
-            frame += messages.encode_heartbeat(self.encoder, messages.autopilot_heartbeat(armed))
+            frame += fast.encode_heartbeat(self.encoder, messages.autopilot_heartbeat(armed))
             self.counters["heartbeats_sent"] += 1
         self._last_answer = frame
         self._answered_usec = t_us

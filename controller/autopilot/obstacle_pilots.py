@@ -34,6 +34,7 @@ from quadcosim.core import ports
 from quadcosim.core.geo import Home
 from quadcosim.core.link.framing import Encoder
 from quadcosim.core.link.messages import AUTOPILOT_COMPONENT_ID, encode_global_position_int
+from quadcosim.core.link.numbering import system_id
 
 log = logging.getLogger(__name__)
 
@@ -68,20 +69,20 @@ def fly_obstacles(scenario, cfg) -> int:
     try:
         for k, ob in enumerate(obs):
             i = n_team + k
-            clients.append(HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"obstacle {i} ({ob.name})",
+            clients.append(HilClient(system_id(i), ports.hil_port(i, cfg.port_offset), home=home, name=f"obstacle {i} ({ob.name})",
                                      odometry=scenario.state_source == "ground_truth"))  # as the team flies
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             socks.append(s)
             # its own port: the team takes its reports only from there (see traffic.TrafficReceiver)
             s.bind(("127.0.0.1", ports.gcs_local_port(i, cfg.port_offset)))
-            broadcasters.append(TrafficBroadcaster(s, ("127.0.0.1", cfg.traffic_port), i + 1))
-            encoders.append(Encoder(i + 1, AUTOPILOT_COMPONENT_ID))
+            broadcasters.append(TrafficBroadcaster(s, ("127.0.0.1", cfg.traffic_port), system_id(i)))
+            encoders.append(Encoder(system_id(i), AUTOPILOT_COMPONENT_ID))
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
         lockstep = scenario.mode == "lockstep"
         grace = None if lockstep else max(0, end_usec - int(0.5e6))
-        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.pilot_spin_wait)
+        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.pilot_spin_wait if lockstep else 0.0)  # real time never spins
         while True:
             try:
                 fresh = fleet.gather(need_all=lockstep)

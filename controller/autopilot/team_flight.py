@@ -35,7 +35,7 @@ import logging
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from quadcosim.controller.autopilot.cascades import build_cascade, make_estimator
@@ -47,10 +47,12 @@ from quadcosim.controller.autopilot.run_config import RunConfig
 from quadcosim.controller.autopilot.traffic import TrafficReceiver
 from quadcosim.controller.groundstation.hook import ground_link_hook
 from quadcosim.controller.laws.cascade import CascadeOutput
+from quadcosim.controller.laws.native import CompiledCascade
 from quadcosim.controller.laws.types import PositionReference, VehicleState
 from quadcosim.controller.team.planner import TeamPlanner
 from quadcosim.core import ports
 from quadcosim.core.geo import Home
+from quadcosim.core.link.numbering import MAX_SYSTEMS, system_id, unique_on_one_network
 
 log = logging.getLogger(__name__)
 
@@ -72,9 +74,16 @@ class TeamTiming:
     #: CPU time of this process over the flight (user + system): unlike the wall times above,
     #: it does not count time the machine gave to other processes
     cpu: float = 0.0
+    #: the waits (quadcosim.core.waiting.Waiter.counters): how many spun, were caught spinning,
+    #: blocked, lost the core, backed off
+    waiting: dict = field(default_factory=dict)
+    #: True when the cascades, codec and gateway step ran compiled (False: the Python reference)
+    compiled: bool = False
 
     def as_dict(self) -> dict[str, float]:
         d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "receive", "planner", "cascades", "traffic", "io", "cpu")}
+        d["waiting"] = dict(self.waiting)
+        d["compiled"] = self.compiled
         if self.steps:
             d["per_step_us"] = 1e6 * self.wall / self.steps
             d["per_step_control_us"] = 1e6 * (self.planner + self.cascades) / self.steps
@@ -245,8 +254,13 @@ class TeamStep:
         if hooks:
             # the hooks take the full output objects (the same numbers as step_floats)
             state = self.states[i] = client.state
-            out = self.cascades[i].step(state, PositionReference.from_values(ref), self.dt)
-            v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
+            cascade = self.cascades[i]
+            if isinstance(cascade, CompiledCascade):
+                v = cascade.step_floats(client.values, ref, self.dt)
+                out = cascade.output(v)
+            else:
+                out = cascade.step(state, PositionReference.from_values(ref), self.dt)
+                v = (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(), *out.omega.tolist())
         else:
             v = self.cascades[i].step_floats(client.values, ref, self.dt)
         e = time.perf_counter()
@@ -302,11 +316,14 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     # "connecting" also says the traffic port listens: obstacle pilots may start broadcasting
     status.write(force=True, phase="connecting", t=0.0, steps=0, duration=scenario.duration)
     exact = scenario.state_source == "ground_truth"
-    clients = [HilClient(i + 1, ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})",
+    clients = [HilClient(system_id(i), ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})",
                          estimator=make_estimator(scenario, home), odometry=exact) for i, v in enumerate(team)]  # fmt: skip
     fleet = None
     links: list = []
     if cfg.ground_links:
+        if not unique_on_one_network(len(team)):
+            raise ValueError(f"ground links need a system id of its own for each of the {len(team)} team vehicles on one "
+                             f"network, and MAVLink has {MAX_SYSTEMS}: fly without --ground-links")
         hook, links = ground_link_hook(scenario, cfg.port_offset, planner, cascades)
         hooks = (*hooks, hook)
     # a link the gateway closes once its vehicle has reached the end is the end, not a failure:
@@ -320,7 +337,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         deadline = time.monotonic() + cfg.connect_timeout
         for c in clients:
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
-        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait)
+        fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait if lockstep else 0.0)  # real time never spins
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
         t_wall0 = time.monotonic()
         cpu0 = time.process_time()
@@ -334,6 +351,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         if fleet is not None:
             timing.wait = fleet.wait_time
             timing.receive = fleet.receive_time
+            timing.waiting = fleet.waiter.counters
+        timing.compiled = any(isinstance(c, CompiledCascade) for c in cascades)
         _close_all(logs, fleet, clients, traffic, links)
         for ev in planner.events:
             log.info("planner t = %.2f s: %s: %s", ev.t, ev.kind, ev.detail)

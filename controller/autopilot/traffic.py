@@ -32,6 +32,7 @@ import numpy as np
 from quadcosim.core import ports
 from quadcosim.core.geo import Home
 from quadcosim.core.link.framing import Encoder, FrameParser
+from quadcosim.core.link.numbering import system_id
 from quadcosim.core.link.messages import (
     MAV_CMD_REQUEST_MESSAGE, MSG_COMMAND_LONG, MSG_GLOBAL_POSITION_INT, decode_command_long, decode_global_position_int,
     encode_request_message,
@@ -143,9 +144,9 @@ class TrafficReceiver:
         self.home = home
         self.dt_usec = int(round(scenario.dt * 1e6))
         n_team = len(scenario.team)
-        self.names = {n_team + k + 1: ob.name for k, ob in enumerate(scenario.moving_obstacles)}
+        self.names = {system_id(n_team + k): ob.name for k, ob in enumerate(scenario.moving_obstacles)}
         #: the only address each obstacle's reports are taken from: its own bound socket
-        self.sources = {("127.0.0.1", ports.gcs_local_port(n_team + k, offset)): n_team + k + 1
+        self.sources = {("127.0.0.1", ports.gcs_local_port(n_team + k, offset)): system_id(n_team + k)
                         for k in range(len(scenario.moving_obstacles))}  # fmt: skip
         self.address = {sysid: addr for addr, sysid in self.sources.items()}
         self.sysids = {name: sysid for sysid, name in self.names.items()}

@@ -166,7 +166,8 @@ class VehicleConfig(SchemaModel):
 
     instance: Integer = integer(..., "Vehicle instance: its HIL port is 4560 + instance + port_offset; unique",
                                 ge=0, le=60000, allowed="an integer >= 0 (vehicle N listens on 4560 + N + offset)")
-    sysid: Integer = integer(1, "MAVLink system id; unique", ge=1, le=255, default_doc="instance + 1")
+    sysid: Integer = integer(1, "MAVLink system id of the vehicle's HIL link (point to point: ids may repeat across "
+                                "a process's vehicles)", ge=1, le=255, default_doc="instance mod 254 + 1")
     name: Name = key("vehicle0", "Name, in file names and logs; unique", default_doc="\"vehicle<instance>\"")
     vehicle: Text = key("os4", "Vehicle definition: a name in `scenarios/vehicles/` or a TOML file "
                                "(quadcosim.core.vehicle.load_vehicle)")
@@ -185,7 +186,7 @@ class VehicleConfig(SchemaModel):
     def _defaults_from_instance(cls, data: Any) -> Any:
         if isinstance(data, dict) and isinstance(data.get("instance"), int) and not isinstance(data["instance"], bool):
             n = data["instance"]
-            data = {"sysid": n + 1, "name": f"vehicle{n}", **data}
+            data = {"sysid": n % 254 + 1, "name": f"vehicle{n}", **data}
         return data
 
     def port(self, offset: int) -> int:
@@ -301,9 +302,9 @@ def _clashes(data: Any) -> list[tuple[Loc, str, str | None]]:
         if not isinstance(n, int) or isinstance(n, bool):
             rows.append(None)
             continue
-        rows.append({"instance": n, "sysid": get("sysid", n + 1), "name": get("name", f"vehicle{n}")})
+        rows.append({"instance": n, "name": get("name", f"vehicle{n}")})
     found: list[tuple[Loc, str, str | None]] = []
-    for key_ in ("instance", "sysid", "name"):
+    for key_ in ("instance", "name"):  # system ids may repeat: each HIL link is a connection of its own
         seen: dict[object, int] = {}
         for k, row in enumerate(rows):
             if row is None or not isinstance(row[key_], (int, str)):

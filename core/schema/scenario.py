@@ -93,9 +93,14 @@ MAX_START_TILT = 1.2  # rad, |φ|, |θ| (beyond ~70° the thrust can no longer h
 MAX_START_RATE = 20.0  # rad/s, |p|, |q|, |r|
 MAX_START_SPEED = 20.0  # m/s, each velocity component
 MAX_START_OFFSET = 100.0  # m, each offset component
-#: most vehicles of a scenario, team and moving obstacles together: vehicle i is MAVLink system
-#: id i + 1, and MAVLink has 255 of them, the last one the ground stations' (QGroundControl, MAVProxy)
+#: most vehicles one MAVLink network tells apart: ids 1..254, 255 is the ground stations'
+#: (QGroundControl, MAVProxy); the moving obstacles' broadcasts share one network, so at most
+#: this many of them (quadcosim.core.link.numbering)
 MAX_VEHICLES = 254
+#: most vehicles of a scenario, team and moving obstacles together: the HIL links are point to
+#: point, so their system ids repeat (vehicle i is i mod 254 + 1, quadcosim.core.link.numbering);
+#: the bound keeps a run's ports (HIL 4560 + i, ground-station 18570 + i …) below 65536
+MAX_FLEET = 4000
 
 
 def known_vehicle_definitions() -> tuple[str, ...]:
@@ -572,12 +577,14 @@ class Scenario(SchemaModel):
         if not self.team:
             found.append((("team",), "no vehicles", "at least one [[team]] table with role = 'leader'"))
         n_vehicles = len(self.team) + len(self.moving_obstacles)
-        if n_vehicles > MAX_VEHICLES:
-            where = "team" if len(self.team) > MAX_VEHICLES else "moving_obstacles"
-            found.append(((where,), f"{n_vehicles} vehicles ({len(self.team)} in the team, {len(self.moving_obstacles)} "
-                          f"moving obstacles) but MAVLink has system ids 1..{MAX_VEHICLES} for them (vehicle i is "
-                          f"system id i + 1; 255 is the ground stations')",
-                          f"at most {MAX_VEHICLES} vehicles, team and moving_obstacles together"))
+        if len(self.moving_obstacles) > MAX_VEHICLES:
+            found.append((("moving_obstacles",), f"{len(self.moving_obstacles)} moving obstacles, but their broadcasts "
+                          f"share one network, where MAVLink tells {MAX_VEHICLES} systems apart",
+                          f"at most {MAX_VEHICLES} moving obstacles"))
+        if n_vehicles > MAX_FLEET:
+            found.append((("team",), f"{n_vehicles} vehicles ({len(self.team)} in the team, {len(self.moving_obstacles)} "
+                          f"moving obstacles) need more ports than a run has (HIL 4560 + i, ground-station 18570 + i …)",
+                          f"at most {MAX_FLEET} vehicles, team and moving_obstacles together"))
         leaders = [v.name for v in self.team if v.role == "leader"]
         if self.team and len(leaders) != 1:
             found.append((("team",), f"{len(leaders)} leaders ({', '.join(leaders) or 'none'})",

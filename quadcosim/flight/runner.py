@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from quadcosim.core import ports
+from quadcosim.core.link.numbering import system_id
 
 from quadcosim.results import finish
 from quadcosim.results import layout
@@ -56,7 +57,7 @@ from quadcosim.flight.processes import (
 )
 from quadcosim.core.schema.gateway import GatewayConfig, InitialState, SensorConfig, VehicleConfig, dump_config
 from quadcosim.core.schema.run import RunConfig, dump_run_config
-from quadcosim.core.schema.scenario import Scenario, TeamVehicle, dump_scenario, load_scenario, replace_in
+from quadcosim.core.schema.scenario import MAX_VEHICLES, Scenario, TeamVehicle, dump_scenario, load_scenario, replace_in
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +93,7 @@ class RunResult:
 def _vehicle_config(scenario: Scenario, index: int) -> VehicleConfig:
     """The gateway's vehicle of scenario vehicle ``index`` (team first, then obstacles)."""
     v = scenario.vehicles[index]
-    sysid = index + 1
+    sysid = system_id(index)  # on the vehicle's HIL link; its files keep the vehicle's number, index + 1
     zero = (0.0, 0.0, 0.0)
     if isinstance(v, TeamVehicle) and v.initial is not None:
         # a start state off the reference: the references still come from position and yaw
@@ -107,8 +108,8 @@ def _vehicle_config(scenario: Scenario, index: int) -> VehicleConfig:
         instance=index, sysid=sysid, name=v.name, vehicle=v.vehicle, plant=v.plant, initial=initial,
         sensors=SensorConfig(noise=scenario.sensors.noise), wind=scenario.wind,
         disturbances=tuple(d.event() for d in scenario.disturbances if d.vehicle == v.name),
-        telemetry=layout.plant_part_path(".", sysid, v.name),
-        tlog=layout.tlog_path(".", sysid, v.name) if scenario.results.hil_tlog else None,
+        telemetry=layout.plant_part_path(".", index + 1, v.name),
+        tlog=layout.tlog_path(".", index + 1, v.name) if scenario.results.hil_tlog else None,
         telemetry_every=scenario.results.decimation,
     )  # fmt: skip
 
@@ -257,6 +258,9 @@ def run_scenario(
         A process failed; ``.folder`` holds what was recorded.
     """
     sc = prepare(scenario, controller, realtime, speed)
+    if ground_links and len(sc.team) > MAX_VEHICLES:
+        raise ValueError(f"ground links for a team of {len(sc.team)} vehicles: ground stations tell {MAX_VEHICLES} "
+                         f"systems apart on one network; fly at most {MAX_VEHICLES} with ground links, or none")
     offset = resolve_offset(port_offset, sc)
     t_start = time.monotonic()
     folder = _make_folder(Path(out), folder_name, sc)

@@ -120,7 +120,10 @@ def test_smoke_on_a_dask_scheduler_and_workers(dask_cluster, smoke_local, tmp_pa
     # the same runs as on the local cluster: identical metrics for identical seeds
     local = pd.read_parquet(smoke_local / "runs.parquet")
     pd.testing.assert_frame_equal(runs[["run_id", "seed", *METRICS]], local[["run_id", "seed", *METRICS]])
-    assert set(runs["worker"]).isdisjoint(set(local["worker"]))
+    # ... flown by the outside cluster's workers, as its worker log names them (an address alone
+    # could be a local cluster's: the OS hands out the same ephemeral ports again)
+    started = set(re.findall(r"Start worker at:\s+(tcp://[0-9.:]+)", (tmp_path / "worker.log").read_text()))
+    assert set(runs["worker"]) <= started, (set(runs["worker"]), started)
     assert stdout.strip().splitlines()[0].endswith("(done: 4 done, 0 failed, 0 timed out)")
     # runs that held their port slots at the same time on the two workers held different ones
     records = [json.loads(line) for line in (only_folder(out) / "runs.jsonl").read_text().splitlines()]

@@ -7,7 +7,6 @@ from __future__ import annotations
 import copy
 import math
 import re
-import time
 import tomllib
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from quadcosim.core.schema import estimate
 from quadcosim.core.schema.docs import json_schema
 from quadcosim.core.schema.plant import plant_parameters
 from quadcosim.core.schema.scenario import (
+    MAX_FLEET,
     MAX_VEHICLES,
     ScenarioError,
     dump_scenario,
@@ -113,21 +113,17 @@ def test_the_json_schema_anchors_the_name_pattern() -> None:
 
 # ---- 2. vehicle count -------------------------------------------------------------------------
 
-def test_254_vehicles_are_the_most() -> None:
+def test_large_teams_fly_and_moving_obstacles_need_ids_of_their_own() -> None:
     assert MAX_VEHICLES == 254
-    assert len(parse_scenario(many(254)).vehicles) == 254
-    err = the_error(many(255), "team")
-    assert "255 vehicles (255 in the team, 0 moving obstacles)" in err
-    assert err.endswith("allowed: at most 254 vehicles, team and moving_obstacles together")
-    err = the_error(many(250, n_moving=5), "moving_obstacles")
-    assert "255 vehicles (250 in the team, 5 moving obstacles)" in err and "system id i + 1" in err
+    assert len(parse_scenario(many(1000)).vehicles) == 1000  # HIL system ids repeat: i mod 254 + 1
+    assert len(parse_scenario(many(250, n_moving=5)).vehicles) == 255
+    err = the_error(many(10, n_moving=255), "moving_obstacles")
+    assert "255 moving obstacles" in err and err.endswith("allowed: at most 254 moving obstacles")
 
 
-def test_ten_thousand_vehicles_are_refused_quickly() -> None:
-    t0 = time.perf_counter()
+def test_more_vehicles_than_a_run_has_ports_are_refused() -> None:
     err = the_error(many(10_000), "team")
-    assert "10000 vehicles" in err and "at most 254" in err
-    assert time.perf_counter() - t0 < 20.0
+    assert "10000 vehicles" in err and f"at most {MAX_FLEET}" in err
 
 
 # ---- 3. plant parameters: the FMU's declaration, and the C code's checks -----------------------

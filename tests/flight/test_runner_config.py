@@ -121,3 +121,20 @@ def test_a_scenario_can_leave_out_the_hil_tlog(scenarios_dir):
     assert all(v.tlog is not None for c in gateway_configs(sc, 0) for v in c.vehicles)
     quiet = replace_in(sc, results=Results(hil_tlog=False))
     assert all(v.tlog is None and v.telemetry is not None for c in gateway_configs(quiet, 0) for v in c.vehicles)
+
+
+def test_ground_links_are_refused_for_a_team_beyond_254_before_anything_starts(tmp_path, scenarios_dir):
+    import tomllib
+
+    from quadcosim.core.schema.scenario import parse_scenario
+    from quadcosim.flight.runner import run_scenario
+
+    data = tomllib.loads((scenarios_dir / "paper_scenario1.toml").read_text(encoding="utf-8"))
+    data["team"] = [{"name": "leader", "role": "leader", "position": [0.0, 0.0]}]
+    data["team"] += [{"name": f"f{k}", "role": "follower", "position": [-10.0 * k, 0.0]} for k in range(1, 255)]
+    data["formation"] = {"shape": "line", "line_spacing": 10.0}
+    sc = parse_scenario(data)
+    assert len(sc.team) == 255  # a valid scenario: it may fly, without ground links
+    with pytest.raises(ValueError, match="at most 254 with ground links"):
+        run_scenario(sc, tmp_path / "out", ground_links=True, progress=False)
+    assert not (tmp_path / "out").exists()

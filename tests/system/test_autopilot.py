@@ -381,3 +381,35 @@ def test_run_config_errors_name_the_key(tmp_path):
         load_run_config(p)
     msg = str(info.value)
     assert "port_offset: must be an integer" in msg and "speed_up: unknown key" in msg and "controller: 'pid'" in msg
+
+
+# -- the compiled paths fly as the Python reference ----------------------------------------------
+
+
+def _results(folder) -> dict[str, bytes]:
+    """Every file of a results folder by its path in it, but the machine's timing."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != "timing.json"}  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, duration", [("paper_scenario2_moving", 4.0), ("paper_disturbance", 40.0),
+                                            ("scenario1_estimator", 3.0)])  # fmt: skip
+def test_the_compiled_paths_fly_as_the_python_reference(tmp_path, monkeypatch, flight, name, duration):
+    """The same scenario flown by the compiled codec, gateway step and cascades and by the pure
+    Python reference (``QUADCOSIM_NATIVE=0`` in every process of the run): telemetry, HIL and
+    ground-station tlogs, ULogs, metrics and reports are byte for byte the same."""
+    from quadcosim.core.link import fast
+    from quadcosim.gateway import native as gateway_native
+
+    if not (fast.NATIVE and gateway_native.NATIVE):
+        pytest.skip("the compiled paths are not built (pip install -e .)")
+    runs = {}
+    for label, value in (("compiled", "1"), ("reference", "0")):
+        monkeypatch.setenv(fast.NATIVE_ENV, value)
+        result, _metrics = flight(name, tmp_path / label, duration, folder_name="run", figures=False)
+        runs[label] = _results(result.folder)
+    assert runs["compiled"].keys() == runs["reference"].keys()
+    assert any(k.endswith(".parquet") for k in runs["compiled"]) and any(k.endswith(".tlog") for k in runs["compiled"])
+    different = [k for k in runs["compiled"] if runs["compiled"][k] != runs["reference"][k]]
+    assert different == []
