@@ -307,7 +307,10 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     status = Status(cfg.status_file)
     timing = TeamTiming()
 
-    cascades = [build_cascade(v.vehicle, inner) for v in team]
+    # With ground links the ground-station face commands the cascades (landing, re-arming, gains);
+    # there the compiled cascade was seen to lose the team's re-arm after a landing
+    # (tests/system/test_ground_stations.py), so those runs fly the reference laws.
+    cascades = [build_cascade(v.vehicle, inner, compile_it=not cfg.ground_links) for v in team]
     planner = TeamPlanner(scenario)
     estimating = scenario.state_source == "estimator"
     logs = [ControlLog(Path(cfg.spool_dir) / f"{i + 1}_{v.name}.control.spool", scenario.results.decimation, scenario.dt,
