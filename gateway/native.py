@@ -34,18 +34,8 @@ from .vehicle import VehicleSim
 log = logging.getLogger(__name__)
 
 
-def _load():
-    if not fast.NATIVE:
-        return None
-    try:
-        from quadcosim.gateway import _gateway
-    except ImportError as exc:
-        log.warning("the compiled gateway step is not built (%s); the Python reference runs", exc)
-        return None
-    return _gateway
-
-
-_gateway = _load()
+# the compiled step encodes with the compiled codec: without it, the reference runs
+_gateway = fast.load_native("quadcosim.gateway._gateway", "gateway step") if fast.NATIVE else None
 #: True when the gateway's per-step work runs compiled
 NATIVE = _gateway is not None
 

@@ -20,7 +20,6 @@ not know (a subclass overriding its law) keeps the reference.
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 
 import numpy as np
@@ -33,21 +32,9 @@ from quadcosim.controller.laws.position import PositionController
 from quadcosim.controller.laws.types import AttitudeReference, Commands, PositionReference, VehicleState
 from quadcosim.core.link import fast
 
-log = logging.getLogger(__name__)
 
 
-def _load():
-    if not fast.native_wanted():
-        return None
-    try:
-        from quadcosim.controller.laws import _cascade
-    except ImportError as exc:
-        log.warning("the compiled cascade is not built (%s); the Python reference runs", exc)
-        return None
-    return _cascade
-
-
-_cascade = _load()
+_cascade = fast.load_native("quadcosim.controller.laws._cascade", "cascade")
 #: True when :func:`compiled` gives compiled cascades
 NATIVE = _cascade is not None
 

@@ -36,19 +36,23 @@ def native_wanted() -> bool:
     return os.environ.get(NATIVE_ENV, "1").strip() != "0"
 
 
-def _load_codec():
+def load_native(module: str, what: str):
+    """The compiled extension ``module`` (e.g. ``quadcosim.core.link._codec``), or None when
+    :data:`NATIVE_ENV` says ``0`` or it is not built (a checkout without ``pip install -e .``:
+    logged, and the Python reference runs). ``what`` names it in the message."""
     if not native_wanted():
         return None
+    import importlib
+
     try:
-        from quadcosim.core.link import _codec
-    except ImportError as exc:  # not built (a checkout without `pip install -e .`): the reference flies
-        log.warning("the compiled MAVLink codec is not built (%s); the Python reference runs (pip install -e . builds it)", exc)
+        return importlib.import_module(module)
+    except ImportError as exc:
+        log.warning("the compiled %s is not built (%s); the Python reference runs (pip install -e . builds it)", what, exc)
         return None
-    return _codec
 
 
 #: the compiled codec module, or None when the reference runs
-codec = _load_codec()
+codec = load_native("quadcosim.core.link._codec", "MAVLink codec")
 #: True when the names below are the compiled ones
 NATIVE = codec is not None
 
