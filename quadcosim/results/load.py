@@ -17,7 +17,7 @@ import numpy as np
 
 from quadcosim.core.schema.scenario import Scenario, ScenarioError, load_scenario
 from quadcosim.results.layout import SCENARIO_FILE, TELEMETRY_DIR, TELEMETRY_SUFFIX, ResultsError
-from quadcosim.results.telemetry import read_columns, read_telemetry, telemetry_columns
+from quadcosim.results.telemetry import is_text_type, read_columns, read_telemetry
 
 log = logging.getLogger(__name__)
 
@@ -56,15 +56,14 @@ def _columns(path: Path) -> tuple[Mapping[str, np.ndarray], Mapping[str, tuple[s
     """A telemetry file's numeric and text columns: lazy for Parquet, read whole for CSV."""
     if path.suffix == ".csv":
         return read_telemetry(path)
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
     try:
         schema = pq.read_schema(path)
     except (OSError, ValueError) as exc:
         raise ResultsError(f"cannot read telemetry file {path}: {exc}") from exc
-    text = tuple(f.name for f in schema if pa.types.is_dictionary(f.type) or pa.types.is_string(f.type))
-    numeric = tuple(n for n in telemetry_columns(path) if n not in text)
+    text = tuple(f.name for f in schema if is_text_type(f.type))
+    numeric = tuple(n for n in schema.names if n not in text)
     if "t" not in numeric:
         raise ResultsError(f"{path}: no numeric 't' column (simulation time [s])")
     return Columns(path, numeric), Columns(path, text)

@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "MergeStats", "merge_telemetry", "merged_columns", "merge_run", "merge_leftovers", "spooled_vehicles", "read_telemetry", "read_columns",
-    "telemetry_columns", "time_key", "unit_of", "write_units",
+    "telemetry_columns", "is_text_type", "time_key", "unit_of", "write_units",
 ]  # fmt: skip
 
 
@@ -335,7 +335,7 @@ def read_columns(path: str | Path, columns: Sequence[str]) -> dict[str, np.ndarr
     out: dict[str, np.ndarray | tuple[str, ...]] = {}
     for name in columns:
         col = table.column(name)
-        if _is_text(col.type):
+        if is_text_type(col.type):
             out[name] = _texts(col)
         else:
             out[name] = col.to_numpy().astype(np.float64, copy=False)
@@ -354,7 +354,8 @@ def _texts(col) -> tuple[str, ...]:
     return tuple(labels[codes].tolist())
 
 
-def _is_text(kind) -> bool:
+def is_text_type(kind) -> bool:
+    """Whether a pyarrow type holds text (a dictionary or string column, such as ``mode``)."""
     import pyarrow as pa
 
     return pa.types.is_dictionary(kind) or pa.types.is_string(kind) or pa.types.is_large_string(kind)
