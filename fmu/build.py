@@ -26,7 +26,8 @@ import subprocess
 import sys
 import tempfile
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import escape
 
@@ -36,9 +37,12 @@ log = logging.getLogger(__name__)
 
 MODEL_IDENTIFIER = "Quadrotor"
 HERE = Path(__file__).resolve().parent
-#: hand-written C sources, compiled in this order
-C_SOURCES = ("quadrotor.c", "model_quadrotor.c", "fmi2_cosim.c")
-C_HEADERS = ("quadrotor.h", "model.h")
+#: the generic FMI 2.0 co-simulation layer every model is compiled with
+FMI_LAYER = ("fmi2_cosim.c",)
+FMI_LAYER_HEADERS = ("model.h",)
+#: the plant's hand-written C sources, compiled in this order (its model, then the FMI layer)
+C_SOURCES = ("quadrotor.c", "model_quadrotor.c", *FMI_LAYER)
+C_HEADERS = ("quadrotor.h", *FMI_LAYER_HEADERS)
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Wpedantic", "-Werror")
@@ -46,8 +50,8 @@ LIBS = ("-lm",)
 #: bump when the generated files change shape
 GENERATOR_VERSION = "1"
 
-# BaseUnit exponents of every unit the variables use
-_UNITS: dict[str, dict[str, int]] = {
+#: BaseUnit exponents of every unit the plant's variables use (a spec may add its own)
+UNITS: dict[str, dict[str, int]] = {
     "kg": {"kg": 1},
     "kg.m2": {"kg": 1, "m": 2},
     "m": {"m": 1},
@@ -77,6 +81,45 @@ class BuildError(RuntimeError):
     """The FMU could not be built (compiler missing or failing)."""
 
 
+@dataclass(frozen=True)
+class ModelSpec:
+    """What makes one FMU: its C model (bound to ``model.h``), its variable table, its texts.
+
+    The FMI layer (``fmi2_cosim.c``) is the same for every model; a spec names only what is the
+    model's own. Every source and header is copied flat into the FMU's ``sources/`` folder, so
+    includes are by file name.
+
+    Attributes
+    ----------
+    identifier : str
+        FMI ``modelIdentifier`` (also the binary's and, by default, the file's name).
+    description : str
+        the ``modelDescription.xml`` description.
+    variables : tuple of Variable
+        the one declaration of its variables (generates the XML and ``model_variables.h``).
+    sources, headers : tuple of Path
+        the model's own C files, compiled in the given order before the FMI layer.
+    hashed : tuple of Path
+        further files that determine the content (the Python module declaring the variables).
+    resources : tuple of Path
+        files copied into the FMU's ``resources/`` folder.
+    units : mapping
+        base-unit exponents of units the variables use beyond :data:`UNITS`.
+    default_experiment : (start, stop, step)
+        [s], the XML's ``DefaultExperiment``.
+    """
+
+    identifier: str
+    description: str
+    variables: tuple[Variable, ...]
+    sources: tuple[Path, ...]
+    headers: tuple[Path, ...] = ()
+    hashed: tuple[Path, ...] = ()
+    resources: tuple[Path, ...] = ()
+    units: Mapping[str, Mapping[str, int]] = field(default_factory=dict)
+    default_experiment: tuple[float, float, float] = (0.0, 10.0, 0.004)
+
+
 def fmi_header_dir() -> Path:
     """Folder of the FMI 2.0 standard headers (shipped with fmpy)."""
     import fmpy
@@ -100,14 +143,33 @@ def platform_tag() -> tuple[str, str]:
     raise BuildError(f"no FMI 2.0 platform name for {sys.platform} / {machine}")
 
 
-def source_hash() -> str:
-    """SHA-256 over everything that determines the FMU's content."""
+#: the plant FMU (the quadrotor of eq. (7)); other FMUs declare their own spec the same way
+PLANT = ModelSpec(
+    identifier=MODEL_IDENTIFIER,
+    description="Nonlinear 6-DOF quadrotor (corrected eq. (7) of the cooperative backstepping-ANFIS "
+                "paper; Bouabdallah OS4 defaults), NED world, FRD body, SI units",
+    variables=VARIABLES,
+    sources=tuple(HERE / n for n in C_SOURCES[: -len(FMI_LAYER)]),
+    headers=tuple(HERE / n for n in C_HEADERS[: -len(FMI_LAYER_HEADERS)]),
+    hashed=(HERE / "variables.py",),
+)
+
+
+def _layer_files() -> tuple[Path, ...]:
+    return tuple(HERE / n for n in FMI_LAYER + FMI_LAYER_HEADERS)
+
+
+def source_hash(spec: ModelSpec = PLANT) -> str:
+    """SHA-256 over everything that determines an FMU's content."""
     h = hashlib.sha256()
     h.update(GENERATOR_VERSION.encode())
+    h.update(spec.identifier.encode() + b"\0" + spec.description.encode() + b"\0")
+    h.update(repr(spec.default_experiment).encode())
     h.update(" ".join(CFLAGS + LIBS).encode())
-    for name in C_SOURCES + C_HEADERS + ("variables.py", "build.py"):
-        h.update(name.encode() + b"\0")
-        h.update((HERE / name).read_bytes())
+    files = spec.sources + spec.headers + spec.hashed + spec.resources + _layer_files() + (HERE / "build.py",)
+    for path in files:
+        h.update(path.name.encode() + b"\0")
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 
@@ -123,16 +185,16 @@ def _c_literal(v: Variable) -> str:
     return str(int(v.start))
 
 
-def generate_header(guid: str, variables: Iterable[Variable] = VARIABLES) -> str:
+def generate_header(guid: str, spec: ModelSpec = PLANT) -> str:
     """C header with the variable table and start values (``model_variables.h``)."""
-    variables = sorted(variables, key=lambda v: v.vr)
+    variables = sorted(spec.variables, key=lambda v: v.vr)
     kinds = {"Real": "MV_REAL", "Integer": "MV_INTEGER", "Boolean": "MV_BOOLEAN"}
     causes = {"parameter": "MV_PARAMETER", "input": "MV_INPUT", "output": "MV_OUTPUT"}
     lines = [
         "/* Generated by quadcosim.fmu.build from variables.py: do not edit. */",
         "#ifndef MODEL_VARIABLES_H",
         "#define MODEL_VARIABLES_H",
-        f'#define MODEL_IDENTIFIER_STR "{MODEL_IDENTIFIER}"',
+        f'#define MODEL_IDENTIFIER_STR "{spec.identifier}"',
         f'#define MODEL_GUID_STR "{guid}"',
         "#define MODEL_VARIABLES(X) \\",
     ]
@@ -148,20 +210,20 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def generate_model_description(guid: str, variables: Iterable[Variable] = VARIABLES) -> str:
+def generate_model_description(guid: str, spec: ModelSpec = PLANT) -> str:
     """The FMI 2.0 ``modelDescription.xml`` text."""
-    variables = list(variables)
+    variables = list(spec.variables)
+    units = {**UNITS, **spec.units}
     from quadcosim import __version__ as version  # noqa: PLC0415 (package metadata)
 
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
-        '<fmiModelDescription fmiVersion="2.0" modelName="Quadrotor"',
+        f'<fmiModelDescription fmiVersion="2.0" modelName="{spec.identifier}"',
         f'  guid="{guid}"',
-        '  description="Nonlinear 6-DOF quadrotor (corrected eq. (7) of the cooperative '
-        'backstepping-ANFIS paper; Bouabdallah OS4 defaults), NED world, FRD body, SI units"',
+        f'  description="{escape(spec.description, {chr(34): "&quot;"})}"',
         f'  version="{escape(str(version))}" generationTool="quadcosim.fmu.build"',
         '  variableNamingConvention="structured" numberOfEventIndicators="0">',
-        f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" '
+        f'  <CoSimulation modelIdentifier="{spec.identifier}" '
         'canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" '
         'maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
         'canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="false" '
@@ -169,15 +231,16 @@ def generate_model_description(guid: str, variables: Iterable[Variable] = VARIAB
         'providesDirectionalDerivative="false">',
         "    <SourceFiles>",
     ]
-    out += [f'      <File name="{name}"/>' for name in C_SOURCES]
+    out += [f'      <File name="{path.name}"/>' for path in spec.sources]
+    out += [f'      <File name="{name}"/>' for name in FMI_LAYER]
     out += ["    </SourceFiles>", "  </CoSimulation>", "  <UnitDefinitions>"]
     for unit in sorted({v.unit for v in variables if v.unit}):
-        base = " ".join(f'{k}="{e}"' for k, e in _UNITS[unit].items())
+        base = " ".join(f'{k}="{e}"' for k, e in units[unit].items())
         out.append(f'    <Unit name="{escape(unit)}"><BaseUnit {base}/></Unit>')
     out += ["  </UnitDefinitions>", "  <LogCategories>"]
     out += [f'    <Category name="{n}" description="{escape(d)}"/>' for n, d in _LOG_CATEGORIES]
     out += ["  </LogCategories>",
-            '  <DefaultExperiment startTime="0.0" stopTime="10.0" stepSize="0.004"/>',
+            '  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>'.format(*spec.default_experiment),
             "  <ModelVariables>"]
     for index, v in enumerate(variables, start=1):
         attrs = [f'name="{v.name}"', f'valueReference="{v.vr}"',
@@ -238,11 +301,11 @@ def fmu_guid(path: Path) -> str | None:
     return match.group(1) if match else None
 
 
-def _compile(src_dir: Path, out: Path) -> None:
+def _compile(src_dir: Path, sources: Iterable[str], out: Path) -> None:
     cc = os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found: install gcc or set CC")
-    cmd = [cc, *CFLAGS, f"-I{src_dir}", *(str(src_dir / s) for s in C_SOURCES), "-o", str(out), *LIBS]
+    cmd = [cc, *CFLAGS, f"-I{src_dir}", *(str(src_dir / s) for s in sources), "-o", str(out), *LIBS]
     log.info("compiling: %s", " ".join(cmd))
     res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if res.returncode != 0:
@@ -258,9 +321,9 @@ def _zip(folder: Path, target: Path) -> None:
             zf.writestr(info, path.read_bytes())
 
 
-def build_fmu(target: Path) -> Path:
-    """Compile and package the FMU to ``target`` (atomic replace). Returns ``target``."""
-    digest = source_hash()
+def build_fmu(target: Path, spec: ModelSpec = PLANT) -> Path:
+    """Compile and package ``spec``'s FMU to ``target`` (atomic replace). Returns ``target``."""
+    digest = source_hash(spec)
     guid = guid_of(digest)
     tag, suffix = platform_tag()
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -270,13 +333,17 @@ def build_fmu(target: Path) -> Path:
         binaries = root / "binaries" / tag
         src.mkdir(parents=True)
         binaries.mkdir(parents=True)
-        for name in C_SOURCES + C_HEADERS:
-            shutil.copyfile(HERE / name, src / name)
+        for path in spec.sources + spec.headers + _layer_files():
+            shutil.copyfile(path, src / path.name)
         for name in FMI_HEADERS:
             shutil.copyfile(fmi_header_dir() / name, src / name)
-        (src / "model_variables.h").write_text(generate_header(guid))
-        (root / "modelDescription.xml").write_text(generate_model_description(guid), encoding="utf-8")
-        _compile(src, binaries / f"{MODEL_IDENTIFIER}{suffix}")
+        if spec.resources:
+            (root / "resources").mkdir()
+            for path in spec.resources:
+                shutil.copyfile(path, root / "resources" / path.name)
+        (src / "model_variables.h").write_text(generate_header(guid, spec))
+        (root / "modelDescription.xml").write_text(generate_model_description(guid, spec), encoding="utf-8")
+        _compile(src, [p.name for p in spec.sources] + list(FMI_LAYER), binaries / f"{spec.identifier}{suffix}")
         partial = Path(tmp) / "partial.fmu"
         _zip(root, partial)
         os.replace(partial, target)
@@ -284,13 +351,16 @@ def build_fmu(target: Path) -> Path:
     return target
 
 
-def ensure_fmu(force: bool = False) -> Path:
-    """Path to an up-to-date ``Quadrotor.fmu``, building it first when missing or stale.
+def ensure_fmu(force: bool = False, spec: ModelSpec = PLANT) -> Path:
+    """Path to an up-to-date FMU of ``spec`` (the plant's ``Quadrotor.fmu`` by default), building
+    it first when missing or stale.
 
     Parameters
     ----------
     force : bool
         rebuild even when the FMU is current.
+    spec : ModelSpec
+        which FMU.
 
     Returns
     -------
@@ -303,12 +373,12 @@ def ensure_fmu(force: bool = False) -> Path:
         when no compiler is available or compilation fails.
     """
     folder = build_dir()
-    return ensure_at(folder / f"{MODEL_IDENTIFIER}.fmu", force=force)
+    return ensure_at(folder / f"{spec.identifier}.fmu", force=force, spec=spec)
 
 
-def ensure_at(target: Path, force: bool = False) -> Path:
+def ensure_at(target: Path, force: bool = False, spec: ModelSpec = PLANT) -> Path:
     """Like :func:`ensure_fmu` for an explicit FMU path (its folder holds the lock file)."""
-    expected = guid_of(source_hash())
+    expected = guid_of(source_hash(spec))
     if not force and fmu_guid(target) == expected:
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -317,7 +387,7 @@ def ensure_at(target: Path, force: bool = False) -> Path:
         try:
             # another process may have built it while this one waited for the lock
             if force or fmu_guid(target) != expected:
-                build_fmu(target)
+                build_fmu(target, spec)
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
     return target
