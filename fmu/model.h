@@ -1,8 +1,10 @@
-/* What the FMI 2.0 co-simulation layer (fmi2_cosim.c) needs from a model.
+/* What the FMI co-simulation layers (fmi2_cosim.c, fmi3_cosim.c) need from a model.
  *
  * A model keeps all its data in one flat block of plain values (no pointers), so the layer can
- * copy it for fmi2GetFMUstate and write it out for serialization without knowing what it holds.
- * Variables are described by a table sorted by value reference.
+ * copy it for fmi2GetFMUstate / fmi3GetFMUState and write it out for serialization without
+ * knowing what it holds. Variables are described by a table sorted by value reference.
+ * build.py generates model_variables.h (the table as macros, the GUID and, for the FMI 3.0
+ * layer, MODEL_TIME_VR, the value reference of the independent variable time).
  */
 #ifndef MODEL_H
 #define MODEL_H
