@@ -57,7 +57,9 @@ C_HEADERS = ("quadrotor.h", *FMI_LAYER_HEADERS)
 #: the standard's headers (shipped with fmpy), copied into ``sources/``
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+# -ffp-contract=off: no fused multiply-adds (clang fuses by default on some targets), so the
+# controller FMU's floating-point operations stay those of the Python laws it must equal bit for bit
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 LIBS = ("-lm",)
 #: bump when the generated files change shape

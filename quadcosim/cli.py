@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 #: subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "fmu": ("quadcosim.fmu.cli", "build, inspect and check the Quadrotor.fmu plant"),
+    "fmu": ("quadcosim.exchange.fmu_cli", "build every FMU (plant, controller, reference; FMI 2.0 and 3.0), inspect and check them"),
     "gateway": ("quadcosim.gateway.cli", "run simulated vehicles (MAVLink HIL simulator side)"),
     "run": ("quadcosim.flight.cli", "fly a scenario end to end and write its results folder"),
     "campaign": ("quadcosim.campaign.cli", "run a campaign file (hundreds of varied runs) on Dask distributed"),
@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "report": ("quadcosim.results.cli", "re-draw or compare finished runs"),
     "export": ("quadcosim.results.export", "write a run's telemetry as CSV or another format"),
     "train-anfis": ("quadcosim.training.cli", "train the ANFIS attitude controller"),
+    "ssp": ("quadcosim.exchange.ssp_cli", "export a scenario's closed loop as an SSP 1.0 archive, or run one in libcosim"),
 }
 
 
