@@ -35,6 +35,7 @@ typedef struct {
     double time;
     int outputs_stale;
     void *data;
+    char *resources; /* native path of the resources folder, or NULL */
 } Instance;
 
 /* An FMU state snapshot; serialized as header + time + phase + model data. */
@@ -167,6 +168,46 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     return fmi2OK;
 }
 
+static int hex_digit(char c)
+{
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* The native path of fmuResourceLocation, a file URI ("file:///p", "file://localhost/p" or
+ * "file:/p", percent-encoded), without its trailing '/', in a buffer from the importer's
+ * allocator; NULL for anything else (no location, another scheme, a remote host). */
+static char *resource_dir(Instance *in, const char *uri)
+{
+    const char *p;
+    char *out, *w;
+    size_t n;
+    if (!uri || strncmp(uri, "file:", 5) != 0) return NULL;
+    p = uri + 5;
+    if (strncmp(p, "//", 2) == 0) {
+        p += 2;
+        if (strncmp(p, "localhost/", 10) == 0) p += 9;
+        else if (*p != '/') return NULL;
+    }
+    n = strlen(p);
+    out = (char *)alloc(in, n + 1);
+    if (!out) return NULL;
+    for (w = out; *p; p++) {
+        int hi, lo;
+        if (*p == '%' && (hi = hex_digit(p[1])) >= 0 && (lo = hex_digit(p[2])) >= 0) {
+            *w++ = (char)(hi * 16 + lo);
+            p += 2;
+        } else {
+            *w++ = *p;
+        }
+    }
+    *w = '\0';
+    while (w > out + 1 && w[-1] == '/') *--w = '\0';
+    return out;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -174,7 +215,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 {
     Instance tmp, *in;
     const char *name = instanceName ? instanceName : "";
-    (void)fmuResourceLocation;
     (void)visible;
     memset(&tmp, 0, sizeof tmp);
     if (functions) tmp.cb = *functions;
@@ -210,9 +250,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->categories = CAT_ALL;
     in->phase = ST_INSTANTIATED;
     in->time = 0.0;
-    model_defaults(in->data);
+    in->resources = resource_dir(&tmp, fmuResourceLocation);
+    model_defaults(in->data, in->resources);
     in->outputs_stale = 1;
-    log_msg(in, fmi2OK, CAT_EVENTS, "instantiated %s", model_identifier);
+    log_msg(in, fmi2OK, CAT_EVENTS, "instantiated %s (resources: %s)", model_identifier,
+            in->resources ? in->resources : "none given");
     return in;
 }
 
@@ -222,6 +264,7 @@ void fmi2FreeInstance(fmi2Component c)
     Instance copy;
     if (!in) return;
     copy = *in;
+    release(&copy, in->resources);
     release(&copy, in->data);
     release(&copy, in->name);
     release(&copy, in);
@@ -280,7 +323,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     Instance *in = (Instance *)c;
     if (!in) return fmi2Error;
-    model_defaults(in->data);
+    model_defaults(in->data, in->resources);
     in->phase = ST_INSTANTIATED;
     in->time = 0.0;
     in->outputs_stale = 1;

@@ -41,6 +41,7 @@ typedef struct {
     double time;
     int outputs_stale;
     void *data;
+    char *resources; /* the resources folder without its trailing separator, or NULL */
 } Instance;
 
 /* An FMU state snapshot; serialized as header + time + phase + model data. The magic differs
@@ -220,7 +221,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
 {
     Instance tmp = log_only(instanceName, instanceEnvironment, logMessage), *in;
     const char *name = tmp.name;
-    (void)resourcePath, (void)visible, (void)earlyReturnAllowed, (void)intermediateUpdate;
+    (void)visible, (void)earlyReturnAllowed, (void)intermediateUpdate;
     (void)requiredIntermediateVariables;
     if (eventModeUsed) {
         log_msg(&tmp, fmi3Error, CAT_ERROR,
@@ -247,9 +248,17 @@ fmi3Instance fmi3InstantiateCoSimulation(
     *in = tmp;
     in->name = (char *)calloc(strlen(name) + 1, 1);
     in->data = calloc(model_data_size(), 1);
-    if (!in->name || !in->data) {
+    /* FMI 3.0 gives the resources folder as a native path ending in a separator */
+    if (resourcePath && *resourcePath) {
+        size_t n = strlen(resourcePath);
+        while (n > 1 && (resourcePath[n - 1] == '/' || resourcePath[n - 1] == '\\')) n--;
+        in->resources = (char *)calloc(n + 1, 1);
+        if (in->resources) memcpy(in->resources, resourcePath, n);
+    }
+    if (!in->name || !in->data || (resourcePath && *resourcePath && !in->resources)) {
         free(in->name);
         free(in->data);
+        free(in->resources);
         free(in);
         return NULL;
     }
@@ -258,9 +267,10 @@ fmi3Instance fmi3InstantiateCoSimulation(
     in->categories = CAT_ALL;
     in->phase = ST_INSTANTIATED;
     in->time = 0.0;
-    model_defaults(in->data);
+    model_defaults(in->data, in->resources);
     in->outputs_stale = 1;
-    log_msg(in, fmi3OK, CAT_EVENTS, "instantiated %s \"%s\"", model_identifier, in->name);
+    log_msg(in, fmi3OK, CAT_EVENTS, "instantiated %s \"%s\" (resources: %s)", model_identifier, in->name,
+            in->resources ? in->resources : "none given");
     return in;
 }
 
@@ -268,6 +278,7 @@ void fmi3FreeInstance(fmi3Instance instance)
 {
     Instance *in = (Instance *)instance;
     if (!in) return;
+    free(in->resources);
     free(in->data);
     free(in->name);
     free(in);
@@ -322,7 +333,7 @@ fmi3Status fmi3Reset(fmi3Instance instance)
 {
     Instance *in = (Instance *)instance;
     if (!in) return fmi3Error;
-    model_defaults(in->data);
+    model_defaults(in->data, in->resources);
     in->phase = ST_INSTANTIATED;
     in->time = 0.0;
     in->outputs_stale = 1;

@@ -30,8 +30,9 @@ extern const char model_guid[];
 extern const char model_identifier[];
 
 size_t model_data_size(void);
-/* Start values of every variable. */
-void model_defaults(void *data);
+/* Start values of every variable. resources: the FMU's resources folder as a native path without
+ * a trailing separator (from the importer's resource location), or NULL when it gave none. */
+void model_defaults(void *data, const char *resources);
 /* Outputs from the current (possibly unchecked) start values, for reads in Initialization Mode. */
 void model_preview(void *data);
 /* End of initialization: check parameters (MODEL_ERROR with a message naming the parameter),

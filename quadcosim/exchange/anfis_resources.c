@@ -1,8 +1,9 @@
 /* Reading trained ANFIS systems from the FMU's resources folder: see anfis_resources.h.
  *
- * The generic FMI layer does not pass fmuResourceLocation on to the model, so the folder is
- * found from the shared library's own path (dladdr), which every importer that unpacks the
- * FMU (fmpy, libcosim, FMI4j) leaves at <fmu>/binaries/<platform>/.
+ * The folder is the one the importer names (fmuResourceLocation, FMI 3.0's resourcePath), passed
+ * on by the generic FMI layer; an importer that names none gets the folder found from the shared
+ * library's own path (dladdr), which every importer that unpacks the FMU (fmpy, libcosim,
+ * FMI4j) leaves at <fmu>/binaries/<platform>/.
  */
 #define _GNU_SOURCE 1 /* dladdr */
 

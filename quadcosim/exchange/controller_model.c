@@ -74,11 +74,17 @@ static const char *const CHANNEL[3] = {"roll", "pitch", "yaw"};
 
 size_t model_data_size(void) { return sizeof(ModelData); }
 
-/* The user's systems from the FMU's resources folder replace the start values. */
-static void load_resources(ModelData *d)
+/* The user's systems from the FMU's resources folder (where the importer says it is, else found
+ * from this library's own path) replace the start values. */
+static void load_resources(ModelData *d, const char *resources)
 {
     char dir[4096];
-    if (!qcr_resources_dir(dir, sizeof dir)) return;
+    if (resources) {
+        if (strlen(resources) >= sizeof dir) return;
+        strcpy(dir, resources);
+    } else if (!qcr_resources_dir(dir, sizeof dir)) {
+        return;
+    }
     for (int k = 0; k < 3; k++) {
         qcr_system sys;
         int rc;
@@ -95,7 +101,7 @@ static void load_resources(ModelData *d)
     }
 }
 
-void model_defaults(void *data)
+void model_defaults(void *data, const char *resources)
 {
     ModelData *d = (ModelData *)data;
     memset(d, 0, sizeof *d);
@@ -103,7 +109,7 @@ void model_defaults(void *data)
     MODEL_STARTS(AS_START)
 #undef AS_START
     d->table_n_mf = d->p.n_mf;
-    load_resources(d);
+    load_resources(d, resources);
 }
 
 /* The cascade's constants from the parameters (the Python objects' own operations), its

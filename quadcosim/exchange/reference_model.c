@@ -75,9 +75,10 @@ const size_t model_variable_count = sizeof model_variables / sizeof model_variab
 
 size_t model_data_size(void) { return sizeof(ModelData); }
 
-void model_defaults(void *data)
+void model_defaults(void *data, const char *resources)
 {
     ModelData *d = (ModelData *)data;
+    (void)resources; /* the reference has none */
     memset(d, 0, sizeof *d);
 #define AS_START(member, value) d->member = value;
     MODEL_STARTS(AS_START)

@@ -14,6 +14,7 @@ import pytest
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2CoSimulation,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
@@ -105,8 +106,12 @@ class Fmu:
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.made: list[Slave] = []
 
-    def instance(self, params: Mapping[str, float | int | bool] | None = None, init: bool = True) -> Slave:
-        """An instance in Initialization Mode with ``params`` set; initialized unless ``init`` is False."""
+    def instance(self, params: Mapping[str, float | int | bool] | None = None, init: bool = True,
+                 resources: Path | None = None) -> Slave:
+        """An instance in Initialization Mode with ``params`` set; initialized unless ``init`` is False.
+
+        ``resources``: the resource location to instantiate with (fmpy's ``instantiate`` always
+        names the unpacked FMU's own ``resources/``; this calls ``fmi2Instantiate`` itself)."""
         name = f"{self.md.coSimulation.modelIdentifier}{next(_COUNTER)}"
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = ctypes.cast(_LOGGER, fmi2CallbackLoggerTYPE)
@@ -114,7 +119,13 @@ class Fmu:
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         slave = FMU2Slave(guid=self.md.guid, unzipDirectory=str(self.folder),
                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        slave.instantiate(callbacks=callbacks, loggingOn=True)
+        if resources is None:
+            slave.instantiate(callbacks=callbacks, loggingOn=True)
+        else:
+            slave.callbacks = callbacks
+            slave.component = slave.fmi2Instantiate(name.encode(), fmi2CoSimulation, self.md.guid.encode(),
+                                                     resources.as_uri().encode(), ctypes.byref(callbacks), False, True)
+            assert slave.component, _LOGS.get(name)
         inst = Slave(slave, self.vr, self.types, _LOGS.setdefault(name, []), callbacks)
         self.made.append(inst)
         slave.setupExperiment(startTime=0.0)

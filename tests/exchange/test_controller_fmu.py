@@ -168,7 +168,7 @@ _PROBE = r"""
 #include <stdlib.h>
 #include "controller_model.c"
 #define API __attribute__((visibility("default")))
-API void *probe_new(void) { void *d = calloc(1, model_data_size()); model_defaults(d); return d; }
+API void *probe_new(void) { void *d = calloc(1, model_data_size()); model_defaults(d, NULL); return d; }
 API void probe_free(void *d) { free(d); }
 API int probe_set(void *d, unsigned vr, double value)
 {
@@ -354,6 +354,25 @@ def test_a_user_fis_resource_changes_the_outputs_as_that_fis_says(controller_fmu
         shipped_values = {n: v.start for n, v in cv.PARAMETERS.items() if n.startswith("anfis.")}
         again = replay(fmu.instance({"inner": 1, **shipped_values}), flight)
         assert first_difference(again, flight.outputs) is None
+    finally:
+        fmu.close()
+
+
+def test_the_resources_are_read_where_the_importer_says(controller_fmu, flights, tmp_path):
+    """fmuResourceLocation names the folder (a percent-encoded file URI here), not the binary's place."""
+    shipped = list(cv.shipped_systems())
+    user = [_altered(shipped[0], 1.3, 0.02), shipped[1], shipped[2]]
+    folder = tmp_path / "user systems"  # a space: %20 in the URI
+    folder.mkdir()
+    save_fis(user[0], folder / "anfis_roll.fis")
+    fmu = Fmu(controller_fmu.path, tmp_path / "unzipped")  # the shipped FMU: no user systems beside it
+    try:
+        flight = flights["anfis"]
+        got = replay(fmu.instance({"inner": 1}, resources=folder), flight)
+        python = _python_anfis(user)
+        want = [python.step_floats(s, ref, flight.dt) for s, ref in zip(flight.states, flight.refs)]
+        assert first_difference(got, want) is None
+        assert first_difference(replay(fmu.instance({"inner": 1}), flight), flight.outputs) is None
     finally:
         fmu.close()
 
