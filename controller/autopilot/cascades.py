@@ -39,10 +39,8 @@ def make_estimator(scenario, home: Home):
     return StateEstimator(home)
 
 
-def build_cascade(vehicle: str, inner: str, compile_it: bool = True) -> Cascade:
+def build_cascade(vehicle: str, inner: str) -> Cascade:
     """One vehicle's cascade: default outer loop, inner loop ``inner``, nominal params of
-    ``vehicle``; flown compiled when it can be and ``compile_it``
-    (:func:`quadcosim.controller.laws.native.compiled`)."""
+    ``vehicle``; flown compiled when it can be (:func:`quadcosim.controller.laws.native.compiled`)."""
     p = nominal_params(vehicle)
-    cascade = Cascade(p, PositionController(p), make_inner_loop(inner, p))
-    return compiled(cascade) if compile_it else cascade
+    return compiled(Cascade(p, PositionController(p), make_inner_loop(inner, p)))

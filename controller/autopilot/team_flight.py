@@ -90,7 +90,10 @@ class TeamTiming:
         return d
 
 
-#: hook called every control step for each team vehicle: (index, state, output, armed, mode)
+#: hook called every control step for each team vehicle: (index, state, output, armed, mode).
+#: A hook with a method ``step_values(index, state_floats, control_floats, armed, mode)`` is
+#: called through it instead, with the 13 floats of the state (``VehicleState.values``) and the
+#: 11 of the cascade (``Cascade.step_values``), so that no objects are built for it
 StepHook = Callable[[int, VehicleState, CascadeOutput, bool, str], None]
 
 
@@ -147,9 +150,11 @@ def _fly_lockstep(fleet: FleetLink, leader: int, dt_usec: int, end_usec: int, pl
 
 
 def _fly_realtime(fleet: FleetLink, leader: int, end_usec: int, plan: Callable[[int], None],
-                  answer: Callable[[int], None], stop: Callable[[], bool] | None) -> None:  # fmt: skip
-    """Real time: every frame set is answered as soon as it arrives, the planner run for the
-    latest time among them with the latest state of the others (once every vehicle has sent one).
+                  answer_all: Callable[[Sequence[int]], None], stop: Callable[[], bool] | None) -> None:  # fmt: skip
+    """Real time: every frame set is answered as soon as it arrives (those that came together,
+    together), the planner run for the latest time among them with the latest state of the
+    others (once every vehicle has sent one); a time planned already is planned again only for
+    a fresh state of the leader.
 
     The plan's time never goes back: with network jitter a vehicle's older frame set may come
     after a newer one of another vehicle; it is answered with the references of the latest
@@ -164,10 +169,11 @@ def _fly_realtime(fleet: FleetLink, leader: int, end_usec: int, plan: Callable[[
             fresh = fleet.gather(need_all=any(c.values is None for c in clients))
         except RunEnded:
             return
-        plan_us = max(plan_us, max(clients[i].time_usec for i in fresh))
-        plan(plan_us)
-        for i in fresh:
-            answer(i)
+        latest = max(plan_us, max(clients[i].time_usec for i in fresh))
+        if latest > plan_us or leader in fresh:
+            plan_us = latest
+            plan(plan_us)
+        answer_all(fresh)
         if plan_us >= end_usec:
             return
 
@@ -190,7 +196,8 @@ class TeamStep:
     traffic : TrafficReceiver or None
         The obstacles' broadcasts (None without moving obstacles).
     hooks : sequence of StepHook
-        Called after each vehicle's answer with the full output objects.
+        Called after each vehicle's answer with the full output objects (or with plain floats,
+        see :data:`StepHook`).
     grace_usec : int
         Simulation time [µs] after which a link the gateway closed is the end, not a failure.
     status : Status
@@ -208,7 +215,8 @@ class TeamStep:
         self.planner = planner
         self.logs = logs
         self.traffic = traffic
-        self.hooks = tuple(hooks)
+        self.hooks = tuple(h for h in hooks if not callable(getattr(h, "step_values", None)))
+        self.value_hooks = tuple(h.step_values for h in hooks if callable(getattr(h, "step_values", None)))
         self.grace_usec = grace_usec
         self.status = status
         self.timing = timing
@@ -245,13 +253,24 @@ class TeamStep:
 
     def answer(self, i: int) -> None:
         """Vehicle ``i``'s cascade on its fresh state and the step's reference; send, log, hooks."""
+        self._finish(i, *self._command(i))
+
+    def answer_all(self, indices: Sequence[int]) -> None:
+        """:meth:`answer` for the vehicles ``indices``, every answer sent before any is logged
+        or handed to the hooks, so that the gateway finds them together."""
+        sent = [self._command(i) for i in indices]
+        for i, (v, state, out) in zip(indices, sent):
+            self._finish(i, v, state, out)
+
+    def _command(self, i: int) -> tuple:
+        """Vehicle ``i``'s cascade, and its answer sent: ``(v, state, out)``, ``v`` the 11 floats
+        of :meth:`.Cascade.step_values`, ``state`` and ``out`` the objects for the hooks (None
+        without object hooks)."""
         c0 = time.perf_counter()
         client = self.clients[i]
         ref = self.refs[i]
-        armed = self.armed[i]
-        mode = self.mode
-        hooks = self.hooks
-        if hooks:
+        state = out = None
+        if self.hooks:
             # the hooks take the full output objects (the same numbers as step_floats)
             state = self.states[i] = client.state
             cascade = self.cascades[i]
@@ -265,19 +284,32 @@ class TeamStep:
             v = self.cascades[i].step_floats(client.values, ref, self.dt)
         e = time.perf_counter()
         try:
-            client.send_rotor_speeds(v[7], v[8], v[9], v[10], self.omega_max[i], armed=armed, lockstep=self.lockstep)
+            client.send_rotor_speeds(v[7], v[8], v[9], v[10], self.omega_max[i], armed=self.armed[i], lockstep=self.lockstep)
         except LinkClosed:
             if client.time_usec < self.grace_usec:
                 raise
             # real time: the gateway ended while older frames were being answered
+        timing = self.timing
+        timing.cascades += e - c0
+        timing.io += time.perf_counter() - e
+        return v, state, out
+
+    def _finish(self, i: int, v: Sequence[float], state: VehicleState | None, out: CascadeOutput | None) -> None:
+        """Vehicle ``i``'s control row and hooks, after its answer ``v`` was sent."""
+        f = time.perf_counter()
+        client = self.clients[i]
+        ref = self.refs[i]
+        armed, mode = self.armed[i], self.mode
         self.logs[i].write_values(client.time_usec, ref[0], ref[1], ref[2], v, mode,
                                   client.values[1:10] if self.estimating else ())  # fmt: skip
-        f = time.perf_counter()
-        for hook in hooks:
+        g = time.perf_counter()
+        for hook in self.hooks:
             hook(i, state, out, armed, mode)
+        for value_hook in self.value_hooks:
+            value_hook(i, client.values, v, armed, mode)
         timing = self.timing
-        timing.cascades += e - c0 + time.perf_counter() - f
-        timing.io += f - e
+        timing.io += g - f
+        timing.cascades += time.perf_counter() - g
 
 
 def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Callable[[], bool] | None = None) -> TeamTiming:
@@ -307,10 +339,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     status = Status(cfg.status_file)
     timing = TeamTiming()
 
-    # With ground links the ground-station face commands the cascades (landing, re-arming, gains);
-    # there the compiled cascade was seen to lose the team's re-arm after a landing
-    # (tests/system/test_ground_stations.py), so those runs fly the reference laws.
-    cascades = [build_cascade(v.vehicle, inner, compile_it=not cfg.ground_links) for v in team]
+    cascades = [build_cascade(v.vehicle, inner) for v in team]
     planner = TeamPlanner(scenario)
     estimating = scenario.state_source == "estimator"
     logs = [ControlLog(Path(cfg.spool_dir) / f"{i + 1}_{v.name}.control.spool", scenario.results.decimation, scenario.dt,
@@ -323,12 +352,13 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
                          estimator=make_estimator(scenario, home), odometry=exact) for i, v in enumerate(team)]  # fmt: skip
     fleet = None
     links: list = []
+    ground_hook = None
     if cfg.ground_links:
         if not unique_on_one_network(len(team)):
             raise ValueError(f"ground links need a system id of its own for each of the {len(team)} team vehicles on one "
                              f"network, and MAVLink has {MAX_SYSTEMS}: fly without --ground-links")
-        hook, links = ground_link_hook(scenario, cfg.port_offset, planner, cascades)
-        hooks = (*hooks, hook)
+        ground_hook, links = ground_link_hook(scenario, cfg.port_offset, planner, cascades)
+        hooks = (*hooks, ground_hook)
     # a link the gateway closes once its vehicle has reached the end is the end, not a failure:
     # in lockstep the leader, answered first, may see its link close while the others'
     # last frame sets are still read; in real time frames of the last 0.5 s may be in flight
@@ -347,7 +377,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         if lockstep:
             _fly_lockstep(fleet, planner.leader, dt_usec, end_usec, team_step.plan, team_step.answer, stop)
         else:
-            _fly_realtime(fleet, planner.leader, end_usec, team_step.plan, team_step.answer, stop)
+            _fly_realtime(fleet, planner.leader, end_usec, team_step.plan, team_step.answer_all, stop)
     finally:
         timing.wall = time.monotonic() - t_wall0
         timing.cpu = time.process_time() - cpu0
@@ -357,6 +387,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             timing.waiting = fleet.waiter.counters
         timing.compiled = any(isinstance(c, CompiledCascade) for c in cascades)
         _close_all(logs, fleet, clients, traffic, links)
+        if ground_hook is not None:
+            ground_hook.close()
         for ev in planner.events:
             log.info("planner t = %.2f s: %s: %s", ev.t, ev.kind, ev.detail)
     traffic_counts = traffic.counters() if traffic is not None else {}

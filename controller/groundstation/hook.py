@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import os
+import select
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -15,7 +16,8 @@ from quadcosim.controller.laws.cascade import Cascade, CascadeOutput
 from quadcosim.controller.laws.types import VehicleState
 
 if TYPE_CHECKING:
-    from quadcosim.controller.autopilot.team_flight import StepHook
+    from quadcosim.controller.groundstation.vehicle_api import VehicleSnapshot
+
 log = logging.getLogger(__name__)
 
 
@@ -38,8 +40,14 @@ class ScenarioCommands:
         return refuse
 
 
-#: wall time [s] between two reads of a ground-station link (its fastest stream is 200 Hz)
+#: wall time [s] between two looks for a ground station's datagrams (one poll of every link's
+#: sockets at once; a link with none waiting is not read)
 GROUND_IO_PERIOD = 0.002
+#: streams due within this wall time [s] are published together (less than a control step)
+GROUND_PUBLISH_EARLY = 0.002
+#: wall time [s] between two runs of a link's own timers (failsafes, parameter broadcasts,
+#: mission retries, pre-flight disarm) when no datagram came
+GROUND_TIMER_PERIOD = 0.02
 #: environment variables of the ground-station signing (kept out of the results folder's files)
 SIGNING_KEY_ENV = "QUADCOSIM_SIGNING_KEY"
 REQUIRE_SIGNING_ENV = "QUADCOSIM_REQUIRE_SIGNING"
@@ -57,9 +65,10 @@ def signing_from_env() -> tuple[str | None, bool]:
 
 def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cascade] = (), *,
                      signing_key: str | bytes | None = None, require_signing: bool | None = None,
-                     ) -> tuple[StepHook, list]:  # fmt: skip
+                     ) -> tuple[GroundLinkHook, list]:  # fmt: skip
     """One :class:`~quadcosim.controller.groundstation.link.GroundLink` per team vehicle and the step hook
-    that polls each every step and publishes its state when a stream is due (wall clock).
+    that serves them (:class:`GroundLinkHook`: reads a link when a datagram waits, publishes its
+    state when a stream is due, wall clock).
 
     With ``planner`` the ground stations command the team
     (:class:`~quadcosim.controller.groundstation.fleet.TeamCommander`: the leader takes commands, the
@@ -67,7 +76,7 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
     without, they only watch (:class:`ScenarioCommands`). Signing defaults to
     :func:`signing_from_env`.
 
-    Returns ``(hook, links)``; close the links after the flight.
+    Returns ``(hook, links)``; close the links and the hook after the flight.
     """
     from quadcosim.controller.groundstation.fleet import (
         TeamCommander,
@@ -76,19 +85,12 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
     )
     from quadcosim.controller.groundstation.flight_settings import FlightSettings
     from quadcosim.controller.groundstation.link import GroundLink
-    from quadcosim.controller.groundstation.px4_modes import AutoSubMode, MainMode
-    from quadcosim.controller.groundstation.vehicle_api import (
-        LandedState,
-        VehicleSnapshot,
-    )
-    from quadcosim.core.link.messages import euler_to_quaternion
 
     env_key, env_require = signing_from_env()
     from quadcosim.controller.groundstation.signing import ReplayGuard, parse_key
 
     key = signing_key if signing_key is not None else (parse_key(env_key) if env_key else None)
     require = env_require if require_signing is None else require_signing
-    home = (scenario.home.lat, scenario.home.lon, scenario.home.alt)
     team = TeamCommander(planner, scenario) if planner is not None else None
     rows = team_parameters(planner, cascades) if planner is not None else []
     links = []
@@ -112,36 +114,107 @@ def ground_link_hook(scenario, offset: int, planner=None, cascades: Sequence[Cas
         for link in links:
             link.close()
         raise
-    starts = [np.array(v.position, dtype=float) for v in scenario.team]
-    wmax = [nominal_params(v.vehicle).omega_max for v in scenario.team]
-    no_rotors = np.zeros(4)
+    return GroundLinkHook(scenario, links, team), links
 
-    next_io = [0.0] * len(links)
 
-    def hook(i: int, state: VehicleState, out: CascadeOutput, armed: bool, mode: str) -> None:
-        if team is not None:
-            team.step(i, state.t, state.position, state.velocity, float(state.euler[2]))
+class GroundLinkHook:
+    """The step hook of the team's ground-station links (see :func:`ground_link_hook`).
+
+    Each control step it hands the vehicle's state to the team's commander (the leader's mode
+    logic runs in simulation time); on the wall clock it reads a link only when one of its
+    sockets holds a datagram (looked for every :data:`GROUND_IO_PERIOD`, one poll for all
+    links), runs the link's timers every :data:`GROUND_TIMER_PERIOD`, and builds and publishes
+    the vehicle's snapshot only when one of its streams is due (with those due within
+    :data:`GROUND_PUBLISH_EARLY`).
+
+    Call it as a ``StepHook`` (index, state, output, armed, mode), or, on the team's hot path,
+    :meth:`step_values` with the state's and the cascade's plain floats.
+    """
+
+    def __init__(self, scenario, links: list, team) -> None:
+        from quadcosim.core import waiting
+
+        self.scenario = scenario
+        self.links = links
+        self.team = team
+        self.home = (scenario.home.lat, scenario.home.lon, scenario.home.alt)
+        self.starts = [np.array(v.position, dtype=float) for v in scenario.team]
+        self.yaws = [float(v.yaw) for v in scenario.team]
+        self.wmax = [nominal_params(v.vehicle).omega_max for v in scenario.team]
+        self._poller = waiting.make_poller()
+        self._owner: dict[int, int] = {}
+        for i, link in enumerate(links):
+            for ch in link.channels:
+                fd = ch.sock.fileno()
+                self._poller.register(fd, select.POLLIN)
+                self._owner[fd] = i
         now = time.monotonic()
-        if now < next_io[i]:
-            return  # the sockets are read at most every GROUND_IO_PERIOD of wall time
-        next_io[i] = now + GROUND_IO_PERIOD
-        link = links[i]
-        link.poll()
-        if not link.due():
+        self._next_look = now
+        self._readable = [False] * len(links)
+        self._next_timers = [now] * len(links)
+        self._next_due = [link.next_due for link in links]
+
+    def __call__(self, i: int, state: VehicleState, out: CascadeOutput, armed: bool, mode: str) -> None:
+        """The ``StepHook`` form: vehicle ``i``'s state and cascade output objects."""
+        self.step_values(i, state.values(), (*out.attitude_ref.euler.tolist(), *out.commands.as_array().tolist(),
+                                        *out.omega.tolist()), armed, mode)  # fmt: skip
+
+    def step_values(self, i: int, s: Sequence[float], v: Sequence[float], armed: bool, mode: str) -> None:
+        """Vehicle ``i``'s step: ``s`` its state's 13 floats (t [s], position [m], velocity
+        [m/s] NED, φ, θ, ψ [rad], p, q, r [rad/s]), ``v`` the cascade's 11 (Ω1…Ω4 [rad/s] last)."""
+        team = self.team
+        if team is not None:
+            team.step(i, s[0], np.array(s[1:4]), np.array(s[4:7]), s[9])
+        now = time.monotonic()
+        if now >= self._next_look:
+            self._look(now)
+        link = self.links[i]
+        if self._readable[i] or now >= self._next_timers[i]:
+            self._readable[i] = False
+            self._next_timers[i] = now + GROUND_TIMER_PERIOD
+            link.poll()
+            self._next_due[i] = link.next_due
+        if now + GROUND_PUBLISH_EARLY < self._next_due[i]:
             return
+        link.publish(self._snapshot(i, s, v, armed, mode), early=GROUND_PUBLISH_EARLY)
+        self._next_due[i] = link.next_due
+
+    def _look(self, now: float) -> None:
+        """Mark the links whose sockets hold datagrams (one poll of them all, no wait)."""
+        self._next_look = now + GROUND_IO_PERIOD
+        owner, readable = self._owner, self._readable
+        for fd, _ev in self._poller.poll(0):
+            readable[owner[fd]] = True
+
+    def _snapshot(self, i: int, s: Sequence[float], v: Sequence[float], armed: bool, mode: str) -> VehicleSnapshot:
+        """Vehicle ``i``'s :class:`~.vehicle_api.VehicleSnapshot` of this step."""
+        from quadcosim.controller.groundstation.px4_modes import AutoSubMode, MainMode
+        from quadcosim.controller.groundstation.vehicle_api import (
+            LandedState,
+            VehicleSnapshot,
+        )
+        from quadcosim.core.link.messages import euler_to_quaternion
+
+        team = self.team
+        position, velocity, euler, rates = np.array(s[1:4]), np.array(s[4:7]), np.array(s[7:10]), np.array(s[10:13])
+        omega = np.array(v[7:11])
         if team is not None:
             fields = team.snapshot_fields(i)
-            omega = out.omega if fields["armed"] else no_rotors
+            if not fields["armed"]:
+                omega = np.zeros(4)
         else:
-            on_ground = mode == "takeoff" and state.position[2] > -0.05
+            on_ground = mode == "takeoff" and s[3] > -0.05
             fields = dict(armed=armed, main_mode=int(MainMode.AUTO), sub_mode=int(AutoSubMode.MISSION),
                           landed_state=int(LandedState.ON_GROUND if on_ground else LandedState.IN_AIR),
-                          home_ned=starts[i], home_yaw=float(scenario.team[i].yaw))  # fmt: skip
-            omega = out.omega
-        link.publish(VehicleSnapshot(
-            sysid=i + 1, t_sim=state.t, position=state.position, velocity=state.velocity, euler=state.euler,
-            quaternion=euler_to_quaternion(*state.euler), rates=state.rates, t_wall=time.monotonic(), home=home,
-            rotor_speeds=omega, throttle=min(1.0, float(np.sum(omega**2)) / (4.0 * wmax[i] ** 2)), **fields,
-        ))  # fmt: skip
+                          home_ned=self.starts[i], home_yaw=self.yaws[i])  # fmt: skip
+        return VehicleSnapshot(
+            sysid=i + 1, t_sim=s[0], position=position, velocity=velocity, euler=euler,
+            quaternion=euler_to_quaternion(*euler), rates=rates, t_wall=time.monotonic(), home=self.home,
+            rotor_speeds=omega, throttle=min(1.0, float(np.sum(omega**2)) / (4.0 * self.wmax[i] ** 2)), **fields,
+        )  # fmt: skip
 
-    return hook, links
+    def close(self) -> None:
+        """Release the poller of the links' sockets (the links are closed by their owner)."""
+        from quadcosim.core import waiting
+
+        waiting.close_poller(self._poller)

@@ -297,10 +297,16 @@ class GroundLink:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _send(self, ch: _Channel, msg: mavlink.MAVLink_message, addr: Address | None = None) -> None:
+    def _send(self, ch: _Channel, msg: mavlink.MAVLink_message, addr: Address | None = None,
+              dests: list[Address] | None = None) -> None:
+        """``msg`` on channel ``ch`` to ``addr``, else to ``dests`` (default: the channel's destinations now)."""
         buf = msg.pack(ch.tx)
         ch.tx.seq = (ch.tx.seq + 1) % 256
-        for dest in [addr] if addr is not None else ch.destinations(self.clock()):
+        if addr is not None:
+            dests = [addr]
+        elif dests is None:
+            dests = ch.destinations(self.clock())
+        for dest in dests:
             try:
                 ch.sock.sendto(buf, dest)
                 self.stats["sent"] += 1
@@ -719,6 +725,12 @@ class GroundLink:
                                        (s.bat_low_thr, s.bat_crit_thr, s.bat_emergen_thr), fenced,
                                        bool(self.breaches.active))
 
+    @property
+    def next_due(self) -> float:
+        """Wall-clock time [s] the next stream is due (it changes when :meth:`poll` takes a
+        ``SET_MESSAGE_INTERVAL`` and when :meth:`publish` sends)."""
+        return min(ch.schedule.next_due for ch in self.channels)
+
     def due(self) -> bool:
         """Whether a stream is due now (wall clock): a caller may build the snapshot only then.
 
@@ -728,8 +740,10 @@ class GroundLink:
         now = self.clock()
         return any(ch.schedule.next_due <= now for ch in self.channels)
 
-    def publish(self, snapshot: VehicleSnapshot) -> int:
-        """Take the vehicle's new state and send every stream that is due (wall clock).
+    def publish(self, snapshot: VehicleSnapshot, early: float = 0.0) -> int:
+        """Take the vehicle's new state and send every stream that is due (wall clock), and
+        those due within ``early`` [s] from now (streams whose due times differ by less than a
+        control step go out together; each keeps its interval).
 
         Returns the number of datagrams sent.
 
@@ -763,11 +777,13 @@ class GroundLink:
         built: dict[int, mavlink.MAVLink_message] = {}
         frame = None
         for ch in self.channels:
-            for msg_id in ch.schedule.due(now):
+            due = ch.schedule.due(now + early)
+            dests = ch.destinations(now) if due else []
+            for msg_id in due:
                 if msg_id not in built:
                     frame = frame or self.frame()
                     built[msg_id] = telemetry_streams.BUILDERS[msg_id](frame)
-                self._send(ch, built[msg_id])
+                self._send(ch, built[msg_id], dests=dests)
         return self.stats["sent"] - sent_before
 
 

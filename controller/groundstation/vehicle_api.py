@@ -125,7 +125,7 @@ class VehicleSnapshot:
                 value = _vec(getattr(self, name), n)
             except ValueError as exc:
                 raise ValueError(f"VehicleSnapshot.{name} must have {n} components: {exc}") from None
-            if not np.all(np.isfinite(value)):
+            if not np.isfinite(value).all():
                 raise ValueError(f"VehicleSnapshot.{name} is not finite: {value!r}")
             object.__setattr__(self, name, value)
         if not 1 <= int(self.sysid) <= 255:

@@ -162,7 +162,8 @@ def sdk():
 
 
 def test_ground_stations_fly_the_fleet(tmp_path, sdk):
-    fleet = Fleet(tmp_path, 900.0)
+    # a long flight: the steps below take wall time, and the fleet flies many times faster
+    fleet = Fleet(tmp_path, 3600.0)
     lead_pm = f1_pm = None
     try:
         off = fleet.offset
@@ -206,7 +207,11 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
         time.sleep(0.5)
         assert all(abs(ned(t)[2]) < 0.15 for t in tels.values())  # rotors stopped: they stay down
 
-        # arm and take off: the followers climb with the leader
+        # arm and take off: the followers climb with the leader. COM_DISARM_PRFLT counts simulation
+        # time, which runs many times faster than this wall-clock ground station: off, so that the
+        # steps between arming and take-off do not race the pre-flight disarm
+        param = Param(leader)
+        param.set_param_float("COM_DISARM_PRFLT", -1.0)
         action.arm()
         eventually(lambda: all(t.armed() for t in tels.values()), 10.0, "team armed")
         action.set_takeoff_altitude(3.0)
@@ -225,7 +230,6 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
         offboard.stop()
 
         # a parameter, live: a wider triangle
-        param = Param(leader)
         assert param.get_param_float("FORM_SPACING") == pytest.approx(math.hypot(3.0, 3.0), abs=1e-3)
         param.set_param_float("FORM_SPACING", 6.0)
         assert param.get_param_float("FORM_SPACING") == pytest.approx(6.0)

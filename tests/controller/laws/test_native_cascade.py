@@ -182,3 +182,50 @@ def test_a_loop_the_compiled_cascade_does_not_know_keeps_the_reference():
 
     c = native.compiled(Cascade(p, Custom(p), make_inner_loop("anfis", p)))
     assert type(c) is Cascade
+
+
+def _landing_and_rearm_flight(c: Cascade) -> list:
+    """Each step's output bits, output objects' numbers and state of cascade ``c`` through what a
+    ground station does to a team: hover at 3 m, land, rest disarmed on the ground (rotors stopped,
+    the laws still run and their integrals wind up), a gain set, a reset, re-arm and take off.
+    A crude plant (point mass, first-order attitude) with ground contact at z = 0 [m]."""
+    p = c.params
+    x, v, e, w = np.array([0.0, 0.0, -3.0]), np.zeros(3), np.zeros(3), np.zeros(3)
+    rows = []
+    for k in range(4000):
+        t = k * 0.004
+        armed = not 1200 <= k < 2200
+        z_ref = -3.0 if k < 600 or k >= 2200 else 0.5
+        if k == 1600:  # a ground station's gain parameter, while disarmed
+            g = c.position.gains
+            c.position.gains = dataclasses.replace(g, z=dataclasses.replace(g.z, c1=2.5))
+        if k == 2200:  # re-armed: the vehicle starts its laws afresh
+            c.reset()
+        ref = [0.0, 0.0, z_ref, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        o = c.step_floats([t, *x, *v, *e, *w], ref, 0.004)
+        out = c.output(o) if isinstance(c, native.CompiledCascade) else None
+        state = _state_of(c) if k % 100 == 99 else None  # sampled: the hot path flies without copies
+        rows.append((_bits(o), state, None if out is None else (out.commands, out.mixer.achieved)))
+        u1 = o[3] if armed else 0.0
+        e += 0.004 * (np.array([o[0], o[1], 0.0]) - e) * 8.0
+        w = 8.0 * (np.array([o[0], o[1], 0.0]) - e)
+        acc = np.array([-math.sin(e[1]) * u1 / p.m, math.sin(e[0]) * u1 / p.m, p.g - math.cos(e[0]) * math.cos(e[1]) * u1 / p.m])
+        v += 0.004 * acc
+        x += 0.004 * v
+        if x[2] >= 0.0:  # on the ground: it stops there
+            x[2], v[:] = 0.0, 0.0
+    return rows
+
+
+@pytest.mark.parametrize("inner", INNER)
+def test_landing_disarm_reset_and_rearm_are_the_references(inner):
+    ref, nat = _pair(inner)
+    want, got = _landing_and_rearm_flight(ref), _landing_and_rearm_flight(nat)
+    assert len(want) == len(got)
+    for k, (a, b) in enumerate(zip(want, got)):
+        assert a[:2] == b[:2], f"step {k}"
+    assert struct.unpack("<11d", got[-1][0])[3] > 0.0  # U1 [N]: flying again after the re-arm
+    s = VehicleState.from_values([16.0, 0.0, 0.0, -3.0, *[0.0] * 9])
+    r = PositionReference.from_values([0.0, 0.0, -3.0, *[0.0] * 8])
+    a, b = ref.step(s, r, 0.004), nat.step(s, r, 0.004)
+    assert (a.commands, a.mixer.achieved) == (b.commands, b.mixer.achieved)
