@@ -277,6 +277,8 @@ def run_scenario(
         t_fly = time.monotonic()
         if write_results:
             _preload_results(figures)
+            if figures:
+                finish.prestart_drawing(flight.folder)
         if progress:
             from quadcosim.flight.progress import ProgressBar
 
@@ -429,6 +431,7 @@ def _finish(flight: _Flight, status: str, error: str | None, figures: bool, writ
             status = "failed"
     done = time.monotonic()
     timing = _timing(sc, st, wall, sim_t, flight.procs, n_gateways, done - clock[0])
+    timing["peak_rss_mb"].update(finish.helper_peak_rss(folder))  # the drawing process, if any
     # the end of a run as a user waits for it: the processes closing their files, then the results
     timing["stop_wall_time_s"] = t_results - clock[1]
     timing["results_wall_time_s"] = done - t_results

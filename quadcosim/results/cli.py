@@ -17,6 +17,7 @@ from pathlib import Path
 from quadcosim.results import metrics, report
 from quadcosim.results.layout import ResultsError
 from quadcosim.results.load import load_run
+from quadcosim.results.metrics_stream import run_metrics
 from quadcosim.results.telemetry import merge_leftovers
 
 
@@ -57,7 +58,7 @@ def make_reports(runs: Sequence[Path], out: Path | None = None, labels: Sequence
     loaded = [load_run(r) for r in runs]
     if len(loaded) == 1:
         status = metrics.read_status(runs[0])  # a partial run stays marked partial
-        metrics.write_metrics(loaded[0], out_dir=out, status=status)
+        metrics.write_metrics(loaded[0], out_dir=out, status=status, data=run_metrics(loaded[0]))
         return report.write_report(loaded[0], out, status=status, figures=figures, workers=workers)
     return report.write_comparison(loaded, out or default_comparison_dir(list(runs)), labels)
 

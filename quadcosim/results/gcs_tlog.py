@@ -30,7 +30,6 @@ What the replay decides, since the telemetry does not log it:
 from __future__ import annotations
 
 import logging
-import math
 from bisect import bisect_left
 from collections.abc import Mapping
 from pathlib import Path
@@ -111,21 +110,11 @@ def gcs_intervals() -> dict[int, float]:
     return {msg_id: 1.0 / rate for msg_id, rate in PX4_NORMAL_RATES.items()}
 
 
-def _column(vehicle: VehicleRun, name: str, default: float | None = None) -> np.ndarray:
-    if name in vehicle.data:
-        return np.asarray(vehicle.data[name], dtype=float)
-    if default is None:
-        raise KeyError(f"vehicle {vehicle.name!r} (sysid {vehicle.sysid}) has no telemetry column {name!r}")
-    return np.full(len(vehicle.t), default)
-
-
-def _bursts(t: list[float], intervals: Mapping[int, float]) -> tuple[list[int], list[list[int]]]:
-    """Rows where streams fall due and the message ids due at each, in sending order.
-
-    Runs the link's own :class:`~quadcosim.controller.groundstation.telemetry_streams.Schedule`
-    on simulation time, stepping from one due time straight to the next.
-    """
-    schedule = streams.Schedule(intervals, t[0])
+def _bursts(schedule: streams.Schedule, t: list[float]) -> tuple[list[int], list[list[int]]]:
+    """Rows of a block (times ``t``) where streams fall due and the message ids due at each, in
+    sending order; ``schedule`` (the link's own
+    :class:`~quadcosim.controller.groundstation.telemetry_streams.Schedule` on simulation time)
+    steps from one due time straight to the next and carries on into the next block."""
     rows: list[int] = []
     due_ids: list[list[int]] = []
     k, n = 0, len(t)
@@ -140,44 +129,6 @@ def _bursts(t: list[float], intervals: Mapping[int, float]) -> tuple[list[int], 
             due_ids.append(ids)
 
 
-def _modes(vehicle: VehicleRun, rows: list[int]) -> list[tuple[int, int]]:
-    """PX4 mode at each of ``rows``: the planner's mode of the last row the controller answered."""
-    names = vehicle.text.get("mode")
-    if names is None:
-        return [DEFAULT_MODE] * len(rows)
-    u1 = _column(vehicle, "U1", 0.0)
-    unknown: set[str] = set()
-
-    def mode_at(i: int) -> tuple[int, int] | None:
-        name = names[i]
-        if not name or not math.isfinite(u1[i]):
-            return None  # the controller did not answer this row
-        mode = PX4_MODE_OF.get(name)
-        if mode is None:
-            unknown.add(name)
-            return DEFAULT_MODE
-        return mode
-
-    out: list[tuple[int, int] | None] = []
-    last: tuple[int, int] | None = None
-    done = -1  # rows up to here have been looked at
-    for k in rows:
-        found = None
-        for i in range(k, done, -1):  # the last answered row since the previous message
-            found = mode_at(i)
-            if found is not None:
-                break
-        done = k
-        if found is not None:
-            last = found
-        out.append(last)  # None until the controller's first answer
-    if unknown:
-        log.warning("vehicle %s: planner modes %s have no PX4 mode; reported as AUTO.MISSION", vehicle.name,
-                    sorted(unknown))
-    first = next((m for m in out if m is not None), DEFAULT_MODE)
-    return [first if m is None else m for m in out]  # before the first answer: the mode the run starts in
-
-
 def _scenario_vehicle(vehicle: VehicleRun, scenario: Scenario | None):
     if scenario is None:
         return None
@@ -188,13 +139,14 @@ def _scenario_vehicle(vehicle: VehicleRun, scenario: Scenario | None):
     return next((v for v in everyone if v.name == vehicle.name), None)
 
 
-def _home_ned(vehicle: VehicleRun, spec) -> np.ndarray:
-    """The vehicle's home (launch point) in NED [m]: below its scenario position, as the live link has it."""
+def _home_ned(first_x: float, first_y: float, spec) -> np.ndarray:
+    """The vehicle's home (launch point) in NED [m]: below its scenario position, as the live link
+    has it (below its first position without one)."""
     if spec is not None and hasattr(spec, "position"):
         return np.array([spec.position[0], spec.position[1], 0.0])
     if spec is not None and hasattr(spec, "waypoints"):
         return np.array([spec.waypoints[0][0], spec.waypoints[0][1], 0.0])
-    return np.array([float(vehicle.data["x"][0]), float(vehicle.data["y"][0]), 0.0])
+    return np.array([first_x, first_y, 0.0])
 
 
 def _omega_max(spec) -> float:
@@ -222,26 +174,183 @@ class _CheckedSnapshot(VehicleSnapshot):
         pass
 
 
-def _armed(vehicle: VehicleRun, r: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(armed, on the ground) at rows ``r``: disarmed only on the ground with every rotor stopped
-    and no rotor commanded (``omega`` the rotor speeds at those rows [rad/s])."""
-    applied = np.column_stack([_column(vehicle, f"omega_applied_{j}", 0.0)[r] for j in range(1, 5)])
-    on_ground = np.nan_to_num(_column(vehicle, "on_ground", 0.0)[r]) > 0.5
-    stopped = (np.abs(omega).max(axis=1) < ROTOR_STOPPED) & (np.nan_to_num(np.abs(applied)).max(axis=1) < ROTOR_STOPPED)
-    return ~(on_ground & stopped), on_ground
+#: columns the tlog reads: needed, then used when present
+_NEEDED = ("t", "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
+           "omega_1", "omega_2", "omega_3", "omega_4")  # fmt: skip
+_OPTIONAL = ("qw", "qx", "qy", "qz", "on_ground", "omega_applied_1", "omega_applied_2", "omega_applied_3",
+             "omega_applied_4", "U1")  # fmt: skip
 
 
-def _landed_states(armed: np.ndarray, on_ground: np.ndarray, modes: list[tuple[int, int]]) -> list[int]:
-    """``MAV_LANDED_STATE`` at each message instant: on the ground when there or disarmed, taking
-    off during AUTO.TAKEOFF, else in the air."""
-    takeoff = PX4_MODE_OF["takeoff"]
-    return [int(LandedState.ON_GROUND) if not a or g
-            else int(LandedState.TAKEOFF) if m == takeoff else int(LandedState.IN_AIR)
-            for a, g, m in zip(armed.tolist(), on_ground.tolist(), modes)]  # fmt: skip
+class _Replay:
+    """The tlog of one vehicle, fed its telemetry block by block (see :func:`write_gcs_tlog`).
+
+    Carried from one block to the next: the stream schedule, the last answered planner mode, the
+    work Σ Ω³ dt so far and the last row's time, the battery model and the MAVLink sequence.
+    Message instants before the controller's first answer wait until the first mode is known
+    (they are reported in it)."""
+
+    def __init__(self, vehicle: VehicleRun, scenario: Scenario | None, fh) -> None:
+        self.vehicle, self.scenario, self.fh = vehicle, scenario, fh
+        self.sysid = int(vehicle.sysid)
+        self.spec = _scenario_vehicle(vehicle, scenario)
+        self.home = (scenario.home.lat, scenario.home.lon, scenario.home.alt) if scenario is not None else DEFAULT_ORIGIN
+        self.omega_max = _omega_max(self.spec)
+        self.epoch = _epoch_usec(scenario)
+        self.has_quat = all(q in vehicle.data for q in ("qw", "qx", "qy", "qz"))
+        self.modes = "mode" in vehicle.text
+        self.schedule: streams.Schedule | None = None
+        self.home_ned: np.ndarray | None = None
+        self.mode: tuple[int, int] | None = None  # of the last answered row
+        self.unknown: set[str] = set()
+        self.work: tuple[float, float] | None = None  # (Σ Ω³ dt so far, the last row's time)
+        self.waiting: list[tuple] = []  # message instants before the first answer
+        self.battery = Battery()
+        self.battery_reads = {mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS}
+        self.last: tuple[float, float] | None = None  # (time, work) of the battery's last update
+        self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.skipped = 0
+
+    def _mode_of(self, name: str) -> tuple[int, int]:
+        mode = PX4_MODE_OF.get(name)
+        if mode is None:
+            self.unknown.add(name)
+            return DEFAULT_MODE
+        return mode
+
+    def _modes(self, b: dict[str, np.ndarray], rows: np.ndarray) -> list[tuple[int, int] | None]:
+        """PX4 mode at each of ``rows``: the planner's mode of the last row the controller
+        answered up to it (None before the first answer)."""
+        if not self.modes:
+            return [DEFAULT_MODE] * len(rows)
+        names = b["mode"]
+        u1 = b["U1"] if "U1" in b else np.zeros(len(names))
+        answered = (names != "") & np.isfinite(u1)
+        idx = np.where(answered, np.arange(len(names)), -1)
+        np.maximum.accumulate(idx, out=idx)
+        out: list[tuple[int, int] | None] = []
+        for j in idx[rows].tolist():
+            out.append(self._mode_of(names[j]) if j >= 0 else self.mode)
+        hits = np.flatnonzero(answered)
+        if hits.size:
+            self.mode = self._mode_of(names[hits[-1]])
+        return out
+
+    def feed(self, b: dict[str, np.ndarray]) -> None:
+        t_all = b["t"]
+        if not len(t_all):
+            return
+        if self.schedule is None:
+            self.schedule = streams.Schedule(gcs_intervals(), float(t_all[0]))
+            self.home_ned = _home_ned(float(b["x"][0]), float(b["y"][0]), self.spec)
+            if not np.all(np.isfinite(self.home_ned)):
+                self.home_ned = np.zeros(3)
+        rows, due_ids = _bursts(self.schedule, t_all.tolist())
+        omega_all = np.column_stack([np.nan_to_num(b[f"omega_{j}"]) for j in range(1, 5)])
+        # the work Σ Ω³ dt up to each row as the per-step model sums it (the power of row k held
+        # over (t[k-1], t[k]]), summed in the flight's order; each battery update is fed the mean
+        # since the previous update
+        cubes = np.sum(np.abs(omega_all) ** 3, axis=1)
+        if self.work is None:
+            work = np.cumsum(np.r_[0.0, cubes[1:] * np.diff(t_all)])
+        else:
+            work = np.cumsum(np.r_[self.work[0], cubes * np.diff(np.r_[self.work[1], t_all])])[1:]
+        self.work = (float(work[-1]), float(t_all[-1]))
+        if not rows:
+            if self.modes:
+                self._modes(b, np.zeros(0, dtype=np.intp))
+            return
+        r = np.asarray(rows, dtype=np.intp)
+
+        def at(*names: str) -> np.ndarray:
+            return np.column_stack([b[n][r] for n in names])
+
+        t = t_all[r]
+        pos, vel = at("x", "y", "z"), at("vx", "vy", "vz")
+        euler, rates = at("phi", "theta", "psi"), at("p", "q", "r")
+        if self.has_quat:
+            quat = at("qw", "qx", "qy", "qz")
+        else:
+            quat = np.array([euler_to_quaternion(e) for e in euler]).reshape(-1, 4)
+        omega = omega_all[r]
+        # armed: disarmed only on the ground with every rotor stopped and no rotor commanded
+        applied = np.column_stack([b[f"omega_applied_{j}"][r] if f"omega_applied_{j}" in b else np.zeros(len(r))
+                                   for j in range(1, 5)])  # fmt: skip
+        on_ground = np.nan_to_num(b["on_ground"][r] if "on_ground" in b else np.zeros(len(r))) > 0.5
+        stopped = (np.abs(omega).max(axis=1) < ROTOR_STOPPED) & (np.nan_to_num(np.abs(applied)).max(axis=1) < ROTOR_STOPPED)
+        armed = ~(on_ground & stopped)
+        modes = self._modes(b, r)
+        throttle = np.minimum(np.sum(omega**2, axis=1) / (4.0 * self.omega_max**2), 1.0).tolist()
+        stamp_us = self.epoch + np.rint(np.nan_to_num(t) * 1e6).astype(np.int64)
+        # VehicleSnapshot's checks on every message instant at once (see _CheckedSnapshot)
+        good = np.isfinite(t) & (t >= 0)
+        for a in (pos, vel, euler, quat, rates):
+            good &= np.isfinite(a).all(axis=1)
+        instants = zip(t.tolist(), good.tolist(), pos, vel, euler, quat, rates, armed.tolist(), on_ground.tolist(),
+                       omega, throttle, stamp_us.tolist(), work[r].tolist(), due_ids, modes)  # fmt: skip
+        if self.waiting or modes[0] is None:
+            self.waiting.extend(instants)
+            first = next((m for m in modes if m is not None), None)
+            if first is None:
+                return  # no message instant since the controller's first answer yet
+            instants, self.waiting = self.waiting, []
+            self._send(instants, first)
+            return
+        self._send(instants, None)
+
+    def _send(self, instants, first: tuple[int, int] | None) -> None:
+        """Build and write the frames of message instants; ``first``: the mode of those before
+        the controller's first answer (the mode the run starts in)."""
+        takeoff = PX4_MODE_OF["takeoff"]
+        builders = streams.BUILDERS
+        mav, battery = self.mav, self.battery
+        out: list[bytes] = []
+        for tb, good, pos, vel, euler, quat, rates, armed, ground, omega, throttle, stamp_us, work, ids, mode in instants:
+            if not self.battery_reads.isdisjoint(ids):  # only these read the battery: update it there
+                if self.last is None or tb <= self.last[0]:
+                    equivalent = omega
+                else:
+                    mean_cubes = max((work - self.last[1]) / (tb - self.last[0]), 0.0)
+                    equivalent = np.full(4, (mean_cubes / 4.0) ** (1.0 / 3.0))
+                battery.update(tb, equivalent)
+                self.last = (tb, work)
+            if not good:
+                self.skipped += 1
+                continue
+            main, sub = mode if mode is not None else first
+            landed = (int(LandedState.ON_GROUND) if not armed or ground
+                      else int(LandedState.TAKEOFF) if (main, sub) == takeoff else int(LandedState.IN_AIR))  # fmt: skip
+            snap = _CheckedSnapshot(
+                sysid=self.sysid, t_sim=tb, position=pos, velocity=vel, euler=euler, quaternion=quat,
+                rates=rates, home=self.home, home_ned=self.home_ned, armed=armed, main_mode=main, sub_mode=sub,
+                landed_state=landed, rotor_speeds=omega, throttle=throttle,
+            )  # fmt: skip
+            frame = streams.Frame(snap, battery.state)
+            stamp = stamp_us.to_bytes(8, "big")
+            for msg_id in ids:
+                out.append(stamp)
+                out.append(builders[msg_id](frame).pack(mav))
+                mav.seq = (mav.seq + 1) % 256
+        self.fh.write(b"".join(out))
+
+    def finish(self, path: Path) -> None:
+        if self.waiting:  # the controller never answered: the mode a run without modes has
+            self._send(self.waiting, DEFAULT_MODE)
+            self.waiting = []
+        if self.unknown:
+            log.warning("vehicle %s: planner modes %s have no PX4 mode; reported as AUTO.MISSION", self.vehicle.name,
+                        sorted(self.unknown))
+        if self.skipped:
+            # a diverged plant: a link would have had no state to send
+            log.warning("vehicle %s: %d message instants with a non-finite state left out of %s", self.vehicle.name,
+                        self.skipped, path)
 
 
-def write_gcs_tlog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | None) -> Path:
+def write_gcs_tlog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | None, block_rows: int | None = None) -> Path:
     """Write the tlog a ground station connected to ``vehicle`` would have recorded; return its path.
+
+    The telemetry is read block by block (one Parquet row group, or ``block_rows`` rows, at a
+    time) and the frames written as they are built, so the writer's memory does not grow with
+    the flight.
 
     Parameters
     ----------
@@ -250,6 +359,7 @@ def write_gcs_tlog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | N
         omega_1..4; uses when present qw..qz, on_ground, omega_applied_1..4, U1 and mode)
     scenario : the run's scenario, for the epoch, the geodetic home, the vehicle's launch point
         and its definition; None: 2024-01-01T00:00:00Z, the default home, the first position, os4
+    block_rows : at most this many rows per block (default one Parquet row group)
 
     Raises
     ------
@@ -258,86 +368,24 @@ def write_gcs_tlog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | N
     ValueError
         The vehicle has no rows, or its sysid is not 1..255.
     """
+    from quadcosim.results.blocks import row_count, vehicle_blocks
+    from quadcosim.results.load import Columns
+
     path = Path(path)
     sysid = int(vehicle.sysid)
     if not 1 <= sysid <= 255:
         raise ValueError(f"vehicle {vehicle.name!r}: sysid must be in 1..255, got {vehicle.sysid}")
-    t_all = np.asarray(vehicle.t, dtype=float)
-    if len(t_all) == 0:
+    missing = [n for n in _NEEDED if n not in vehicle.data]
+    if missing:
+        raise KeyError(f"vehicle {vehicle.name!r} (sysid {vehicle.sysid}) has no telemetry column {missing[0]!r}")
+    rows = row_count(vehicle.data.path) if isinstance(vehicle.data, Columns) else len(vehicle.data["t"])
+    if rows == 0:
         raise ValueError(f"vehicle {vehicle.name!r} has no telemetry rows: no tlog to write")
-    rows, due_ids = _bursts(t_all.tolist(), gcs_intervals())
-    r = np.asarray(rows, dtype=np.intp)
-
-    def at(*names: str) -> np.ndarray:
-        return np.column_stack([_column(vehicle, n)[r] for n in names])
-
-    t = t_all[r]
-    pos, vel = at("x", "y", "z"), at("vx", "vy", "vz")
-    euler, rates = at("phi", "theta", "psi"), at("p", "q", "r")
-    if all(q in vehicle.data for q in ("qw", "qx", "qy", "qz")):
-        quat = at("qw", "qx", "qy", "qz")
-    else:
-        quat = np.array([euler_to_quaternion(e) for e in euler]).reshape(-1, 4)
-    omega_all = np.column_stack([np.nan_to_num(_column(vehicle, f"omega_{j}")) for j in range(1, 5)])
-    omega = omega_all[r]
-    armed, on_ground = _armed(vehicle, r, omega)
-    modes = _modes(vehicle, rows)
-    landed = _landed_states(armed, on_ground, modes)
-
-    # the work Σ Ω³ dt up to each row as the per-step model sums it (the power of row k held over
-    # (t[k-1], t[k]]); each battery update is fed the mean since the previous update
-    cubes = np.sum(np.abs(omega_all) ** 3, axis=1)
-    work = np.concatenate(([0.0], np.cumsum(cubes[1:] * np.diff(t_all))))[r].tolist()
-
-    spec = _scenario_vehicle(vehicle, scenario)
-    home = (scenario.home.lat, scenario.home.lon, scenario.home.alt) if scenario is not None else DEFAULT_ORIGIN
-    home_ned = _home_ned(vehicle, spec)
-    if not np.all(np.isfinite(home_ned)):
-        home_ned = np.zeros(3)
-    throttle = np.minimum(np.sum(omega**2, axis=1) / (4.0 * _omega_max(spec) ** 2), 1.0).tolist()
-    stamp_us = _epoch_usec(scenario) + np.rint(np.nan_to_num(t) * 1e6).astype(np.int64)
-    stamps = [v.to_bytes(8, "big") for v in stamp_us.tolist()]
-    # VehicleSnapshot's checks on every message instant at once (see _CheckedSnapshot)
-    good = np.isfinite(t) & (t >= 0)
-    for a in (pos, vel, euler, quat, rates):
-        good &= np.isfinite(a).all(axis=1)
-    good_list, armed_list, times = good.tolist(), armed.tolist(), t.tolist()
-
-    battery = Battery()
-    battery_reads = {mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS}
-    last = -1  # message instant of the battery's last update
-    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
-    builders = streams.BUILDERS
-    out: list[bytes] = []
-    for b, ids in enumerate(due_ids):
-        tb = times[b]
-        if not battery_reads.isdisjoint(ids):  # only these read the battery: update it there
-            if last < 0 or tb <= times[last]:
-                equivalent = omega[b]
-            else:
-                mean_cubes = max((work[b] - work[last]) / (tb - times[last]), 0.0)
-                equivalent = np.full(4, (mean_cubes / 4.0) ** (1.0 / 3.0))
-            battery.update(tb, equivalent)
-            last = b
-        if not good_list[b]:
-            continue
-        main, sub = modes[b]
-        snap = _CheckedSnapshot(
-            sysid=sysid, t_sim=tb, position=pos[b], velocity=vel[b], euler=euler[b], quaternion=quat[b],
-            rates=rates[b], home=home, home_ned=home_ned, armed=armed_list[b], main_mode=main, sub_mode=sub,
-            landed_state=landed[b], rotor_speeds=omega[b], throttle=throttle[b],
-        )  # fmt: skip
-        frame = streams.Frame(snap, battery.state)
-        stamp = stamps[b]
-        for msg_id in ids:
-            out.append(stamp)
-            out.append(builders[msg_id](frame).pack(mav))
-            mav.seq = (mav.seq + 1) % 256
-    skipped = len(good_list) - sum(good_list)
-    if skipped:
-        # a diverged plant: a link would have had no state to send
-        log.warning("vehicle %s: %d message instants with a non-finite state left out of %s", vehicle.name,
-                    skipped, path)
+    columns = [*_NEEDED, *(c for c in _OPTIONAL if c in vehicle.data), *(["mode"] if "mode" in vehicle.text else [])]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(b"".join(out))
+    with open(path, "wb") as fh:
+        replay = _Replay(vehicle, scenario, fh)
+        for block in vehicle_blocks(vehicle, columns, block_rows):
+            replay.feed(block)
+        replay.finish(path)
     return path

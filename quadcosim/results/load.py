@@ -51,6 +51,10 @@ class Columns(Mapping):
     def __contains__(self, name: object) -> bool:
         return name in self._names
 
+    def fresh(self) -> Columns:
+        """The same columns with nothing read yet (what a reader that drops them when done uses)."""
+        return Columns(self.path, self._names)
+
 
 def _columns(path: Path) -> tuple[Mapping[str, np.ndarray], Mapping[str, tuple[str, ...]]]:
     """A telemetry file's numeric and text columns: lazy for Parquet, read whole for CSV."""
@@ -103,6 +107,13 @@ class VehicleRun:
     def position(self) -> np.ndarray:
         """(N, 3) positions, NED [m]."""
         return np.column_stack([self.data["x"], self.data["y"], self.data["z"]])
+
+    def fresh(self) -> VehicleRun:
+        """This vehicle with its file-backed columns not yet read (see :meth:`Columns.fresh`), so
+        what one reader loads is freed when it is done with it."""
+        data = self.data.fresh() if isinstance(self.data, Columns) else self.data
+        text = self.text.fresh() if isinstance(self.text, Columns) else self.text
+        return VehicleRun(sysid=self.sysid, name=self.name, role=self.role, data=data, text=text)
 
     def reference(self) -> np.ndarray | None:
         """(N, 3) position references, NED [m], or None without reference columns."""

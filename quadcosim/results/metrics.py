@@ -674,16 +674,16 @@ RUN_STATUSES = ("done", "interrupted", "failed")
 
 
 def write_metrics(run: Run, settings: MetricSettings | None = None, out_dir: str | Path | None = None,
-                  status: str = "done") -> Path:  # fmt: skip
-    """Compute the metrics of ``run`` and write ``metrics.json`` (sorted keys) to ``out_dir``
-    (default the run folder), with the run's ``status`` (one of :data:`RUN_STATUSES`; anything but
+                  status: str = "done", data: Mapping[str, object] | None = None) -> Path:  # fmt: skip
+    """Write the metrics of ``run`` as ``metrics.json`` (sorted keys) to ``out_dir`` (default the
+    run folder): ``data`` when computed already (block by block:
+    :func:`quadcosim.results.metrics_stream.run_metrics`), else :func:`compute_metrics`; with the run's ``status`` (one of :data:`RUN_STATUSES`; anything but
     ``done`` marks a partial run: the metrics cover what was flown)."""
     if status not in RUN_STATUSES:
         raise ValueError(f"status {status!r}: allowed: {', '.join(RUN_STATUSES)}")
     path = Path(out_dir or run.folder) / METRICS_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = compute_metrics(run, settings)
-    data["status"] = status
+    data = {**(data if data is not None else compute_metrics(run, settings)), "status": status}
     path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return path
 

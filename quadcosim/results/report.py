@@ -16,8 +16,9 @@ from pathlib import Path
 from quadcosim.core.schema.scenario import Scenario
 from quadcosim.results import figures as F
 from quadcosim.results import metrics as M
-from quadcosim.results.layout import ANIMATION_FILE, FIGURES_DIR, REPORT_FILE, REPORT_HTML_FILE
+from quadcosim.results.layout import FIGURES_DIR, REPORT_FILE, REPORT_HTML_FILE
 from quadcosim.results.load import Run
+from quadcosim.results.metrics_stream import run_metrics
 from quadcosim.results.report_blocks import Block, Bullets, Heading, Notice, Paragraph, Picture, Table, _fmt, to_markdown
 
 COMPARISON_DIR = "figures"
@@ -174,7 +175,8 @@ def run_blocks(run: Run, m: Mapping[str, object], drawn: Sequence[F.FigureInfo] 
 
 def write_report(run: Run, out_dir: str | Path | None = None, settings: M.MetricSettings | None = None,
                  status: str = "done", *, figures: bool = True, animation: bool = True, workers: int | None = None,
-                 metrics: Mapping[str, object] | None = None) -> Path:  # fmt: skip
+                 metrics: Mapping[str, object] | None = None,
+                 drawn: tuple[Sequence[F.FigureInfo], str | None] | None = None) -> Path:  # fmt: skip
     """Write ``<out_dir>/report.md`` and the self-contained ``<out_dir>/report.html`` (``out_dir``
     defaults to the run folder); return the Markdown report's path.
 
@@ -183,19 +185,20 @@ def write_report(run: Run, out_dir: str | Path | None = None, settings: M.Metric
     GIF (:mod:`quadcosim.results.animation`); without figures the reports say how to draw them.
     ``metrics``: the run's metrics dict when already computed (else computed here with
     ``settings``). A run whose ``status`` is not ``done`` is marked partial at the top.
+    The figures are drawn from the run's bounded figure view (:mod:`quadcosim.results.draw`);
+    ``drawn``: the (figures, animation path) of figures already drawn into ``out_dir``, e.g. by
+    a drawing process (:func:`quadcosim.results.draw.start`), instead of drawing them here.
     """
     from quadcosim.results import report_html  # it renders this module's blocks
+    from quadcosim.results.draw import draw
 
     out_dir = Path(out_dir or run.folder)
-    drawn = F.draw_run_figures(run, out_dir / FIGURES_DIR, workers=workers) if figures else None
-    gif = None
-    if figures and animation:
-        from quadcosim.results.animation import write_animation
-
-        if write_animation(run, out_dir / FIGURES_DIR / ANIMATION_FILE) is not None:
-            gif = f"{FIGURES_DIR}/{ANIMATION_FILE}"
-    m = metrics if metrics is not None else M.compute_metrics(run, settings)
-    blocks = run_blocks(run, m, drawn, gif, status)
+    figs, gif = None, None
+    if figures:
+        figs, gif = drawn if drawn is not None else draw(run, out_dir, animation=animation, workers=workers)
+        figs = list(figs)
+    m = metrics if metrics is not None else run_metrics(run, settings)
+    blocks = run_blocks(run, m, figs, gif, status)
     path = out_dir / REPORT_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(to_markdown(blocks), encoding="utf-8")
@@ -253,8 +256,10 @@ def write_comparison(runs: Sequence[Run], out_dir: str | Path, labels: Sequence[
         raise ValueError(f"a comparison needs at least 2 runs, got {len(runs)}")
     labels = list(labels) if labels is not None else run_labels(runs)
     out_dir = Path(out_dir)
-    drawn = F.draw_comparison_figures(runs, labels, out_dir / COMPARISON_DIR)
-    ms = [M.compute_metrics(r, settings) for r in runs]
+    from quadcosim.results.view import figure_view
+
+    drawn = F.draw_comparison_figures([figure_view(r) for r in runs], labels, out_dir / COMPARISON_DIR)
+    ms = [run_metrics(r, settings) for r in runs]
     title = "Comparison: " + " vs ".join(labels)
     blocks: list[Block] = [
         Heading(1, title),
