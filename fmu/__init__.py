@@ -6,6 +6,7 @@ Files
 variables.py          the one declaration of the FMU's variables (names, units, defaults)
 quadrotor.c/.h        the plant physics (knows nothing of FMI), NED world / FRD body, SI
 model.h               what the FMI layers need from a model (flat data block, variable table)
+model_table.h         a model's identity and variable table from its generated model_variables.h
 model_quadrotor.c     binds the physics to model.h
 fmi2_cosim.c          the generic FMI 2.0 co-simulation layer (state machine, get/set, FMU state)
 fmi3_cosim.c          the generic FMI 3.0 co-simulation layer (the same, in FMI 3.0 terms)

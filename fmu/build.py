@@ -50,7 +50,7 @@ FMI_LAYER = ("fmi2_cosim.c",)
 #: the generic FMI 3.0 co-simulation layer
 FMI3_LAYER = ("fmi3_cosim.c",)
 #: what every layer compiles against (the model interface)
-FMI_LAYER_HEADERS = ("model.h",)
+FMI_LAYER_HEADERS = ("model.h", "model_table.h")
 #: the plant's hand-written C sources, compiled in this order (its model, then the FMI layer)
 C_SOURCES = ("quadrotor.c", "model_quadrotor.c", *FMI_LAYER)
 C_HEADERS = ("quadrotor.h", *FMI_LAYER_HEADERS)

@@ -18,27 +18,14 @@ typedef struct {
     QuadConst c;
 } ModelData;
 
-#include "model_variables.h"
-
-const char model_guid[] = MODEL_GUID_STR;
-const char model_identifier[] = MODEL_IDENTIFIER_STR;
-
-#define AS_ENTRY(vr, type, causality, member, name) \
-    {vr, type, causality, offsetof(ModelData, member), name},
-const ModelVariable model_variables[] = {MODEL_VARIABLES(AS_ENTRY)};
-#undef AS_ENTRY
-const size_t model_variable_count = sizeof model_variables / sizeof model_variables[0];
-
-size_t model_data_size(void) { return sizeof(ModelData); }
+#include "model_table.h"
 
 void model_defaults(void *data, const char *resources)
 {
     ModelData *d = (ModelData *)data;
     (void)resources; /* the plant has none */
     memset(d, 0, sizeof *d);
-#define AS_START(member, value) d->member = value;
-    MODEL_STARTS(AS_START)
-#undef AS_START
+    MODEL_SET_STARTS(d);
 }
 
 static void start_state(ModelData *d)

@@ -60,19 +60,10 @@ typedef struct {
     char resource_msg[480];
 } ModelData;
 
-#include "model_variables.h"
-
-const char model_guid[] = MODEL_GUID_STR;
-const char model_identifier[] = MODEL_IDENTIFIER_STR;
-
-#define AS_ENTRY(vr, type, causality, member, name) {vr, type, causality, offsetof(ModelData, member), name},
-const ModelVariable model_variables[] = {MODEL_VARIABLES(AS_ENTRY)};
-#undef AS_ENTRY
-const size_t model_variable_count = sizeof model_variables / sizeof model_variables[0];
+#include "model_table.h"
 
 static const char *const CHANNEL[3] = {"roll", "pitch", "yaw"};
 
-size_t model_data_size(void) { return sizeof(ModelData); }
 
 /* The user's systems from the FMU's resources folder (where the importer says it is, else found
  * from this library's own path) replace the start values. */
@@ -105,9 +96,7 @@ void model_defaults(void *data, const char *resources)
 {
     ModelData *d = (ModelData *)data;
     memset(d, 0, sizeof *d);
-#define AS_START(member, value) d->member = value;
-    MODEL_STARTS(AS_START)
-#undef AS_START
+    MODEL_SET_STARTS(d);
     d->table_n_mf = d->p.n_mf;
     load_resources(d, resources);
 }
