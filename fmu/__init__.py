@@ -8,6 +8,7 @@ quadrotor.c/.h        the plant physics (knows nothing of FMI), NED world / FRD 
 model.h               what the FMI layers need from a model (flat data block, variable table)
 model_table.h         a model's identity and variable table from its generated model_variables.h
 model_quadrotor.c     binds the physics to model.h
+fmi_core.c/.h         what both FMI layers share: phases, log categories, variable lookup, FMU-state snapshots
 fmi2_cosim.c          the generic FMI 2.0 co-simulation layer (state machine, get/set, FMU state)
 fmi3_cosim.c          the generic FMI 3.0 co-simulation layer (the same, in FMI 3.0 terms)
 build.py              builds ``build/Quadrotor.fmu`` (FMI 2.0) and ``build/fmi3/Quadrotor.fmu``

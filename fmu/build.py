@@ -45,12 +45,12 @@ log = logging.getLogger(__name__)
 
 MODEL_IDENTIFIER = "Quadrotor"
 HERE = Path(__file__).resolve().parent
-#: the generic FMI 2.0 co-simulation layer every model is compiled with
-FMI_LAYER = ("fmi2_cosim.c",)
+#: the generic FMI 2.0 co-simulation layer every model is compiled with (and what both versions share)
+FMI_LAYER = ("fmi_core.c", "fmi2_cosim.c")
 #: the generic FMI 3.0 co-simulation layer
-FMI3_LAYER = ("fmi3_cosim.c",)
-#: what every layer compiles against (the model interface)
-FMI_LAYER_HEADERS = ("model.h", "model_table.h")
+FMI3_LAYER = ("fmi_core.c", "fmi3_cosim.c")
+#: what every layer compiles against (the model interface, the shared core)
+FMI_LAYER_HEADERS = ("model.h", "model_table.h", "fmi_core.h")
 #: the plant's hand-written C sources, compiled in this order (its model, then the FMI layer)
 C_SOURCES = ("quadrotor.c", "model_quadrotor.c", *FMI_LAYER)
 C_HEADERS = ("quadrotor.h", *FMI_LAYER_HEADERS)

@@ -11,20 +11,11 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "fmi_core.h"
 #include "model.h"
 
-typedef enum {
-    ST_INSTANTIATED,
-    ST_INITIALIZATION,
-    ST_STEP_COMPLETE,
-    ST_TERMINATED,
-    ST_ERROR
-} FmuPhase;
 
-enum { CAT_EVENTS = 1u, CAT_WARNING = 2u, CAT_ERROR = 4u, CAT_CALLS = 8u, CAT_ALL = 15u };
 
-static const char *const category_names[] = {"logEvents", "logStatusWarning", "logStatusError",
-                                             "logCalls"};
 
 typedef struct {
     fmi2CallbackFunctions cb;
@@ -40,26 +31,15 @@ typedef struct {
 
 /* An FMU state snapshot; serialized as header + time + phase + model data. */
 #define SNAPSHOT_MAGIC 0x51434653u /* "QCSF" */
-#define SNAPSHOT_VERSION 1u
-typedef struct {
-    unsigned magic;
-    unsigned version;
-    unsigned long long data_size;
-    double time;
-    int phase;
-} SnapshotHeader;
 
 static void log_msg(const Instance *in, fmi2Status status, unsigned category, const char *fmt, ...)
 {
     char buf[1024];
-    const char *cat = "logEvents";
+    const char *cat = fmu_category_name(category);
     va_list ap;
     if (!in->cb.logger) return;
     /* errors are always reported: they are the reason a call failed, not debug output */
     if (category != CAT_ERROR && (!in->logging_on || !(in->categories & category))) return;
-    if (category == CAT_WARNING) cat = category_names[1];
-    if (category == CAT_ERROR) cat = category_names[2];
-    if (category == CAT_CALLS) cat = category_names[3];
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
@@ -84,7 +64,7 @@ static const char *phase_name(FmuPhase p)
     switch (p) {
     case ST_INSTANTIATED: return "Instantiated";
     case ST_INITIALIZATION: return "Initialization Mode";
-    case ST_STEP_COMPLETE: return "Step Complete";
+    case ST_STEP: return "Step Complete";
     case ST_TERMINATED: return "Terminated";
     default: return "Error";
     }
@@ -98,20 +78,8 @@ static int not_allowed(Instance *in, const char *fn, unsigned mask)
     return 1;
 }
 
-#define PH(p) (1u << (p))
-#define ANY_ALIVE (PH(ST_INSTANTIATED) | PH(ST_INITIALIZATION) | PH(ST_STEP_COMPLETE) | PH(ST_TERMINATED))
 
-static const ModelVariable *find_var(unsigned vr)
-{
-    size_t lo = 0, hi = model_variable_count;
-    while (lo < hi) {
-        const size_t mid = lo + (hi - lo) / 2;
-        if (model_variables[mid].vr == vr) return &model_variables[mid];
-        if (model_variables[mid].vr < vr) lo = mid + 1;
-        else hi = mid;
-    }
-    return NULL;
-}
+static const ModelVariable *find_var(unsigned vr) { return fmu_find_var(vr); }
 
 static void *alloc(const Instance *in, size_t n)
 {
@@ -125,13 +93,7 @@ static void release(const Instance *in, void *p)
     else free(p);
 }
 
-static void refresh_outputs(Instance *in)
-{
-    if (!in->outputs_stale) return;
-    if (in->phase == ST_INSTANTIATED || in->phase == ST_INITIALIZATION) model_preview(in->data);
-    else model_outputs(in->data);
-    in->outputs_stale = 0;
-}
+static void refresh_outputs(Instance *in) { fmu_refresh_outputs(in->data, in->phase, &in->outputs_stale); }
 
 /* ---- common functions ---- */
 
@@ -152,7 +114,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     }
     for (i = 0; i < nCategories; i++) {
         for (k = 0; k < 4; k++)
-            if (categories[i] && strcmp(categories[i], category_names[k]) == 0) break;
+            if (categories[i] && strcmp(categories[i], fmu_category_names[k]) == 0) break;
         if (k == 4)
             return fail(in, "fmi2SetDebugLogging: unknown log category \"%s\"; known: logEvents, "
                             "logStatusWarning, logStatusError, logCalls",
@@ -304,7 +266,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     msg[0] = '\0';
     if (model_initialize(in->data, msg, sizeof msg) != MODEL_OK)
         return fail(in, "fmi2ExitInitializationMode: %s", msg);
-    in->phase = ST_STEP_COMPLETE;
+    in->phase = ST_STEP;
     in->outputs_stale = 0;
     log_msg(in, fmi2OK, CAT_EVENTS, "initialized at t = %g s", in->time);
     return fmi2OK;
@@ -314,7 +276,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
 {
     Instance *in = (Instance *)c;
     if (!in) return fmi2Error;
-    if (not_allowed(in, "fmi2Terminate", PH(ST_STEP_COMPLETE))) return fmi2Error;
+    if (not_allowed(in, "fmi2Terminate", PH(ST_STEP))) return fmi2Error;
     in->phase = ST_TERMINATED;
     return fmi2OK;
 }
@@ -365,7 +327,7 @@ static int check_settable(Instance *in, const char *fn, const ModelVariable *v)
 }
 
 #define GET_SET_PHASES (ANY_ALIVE | PH(ST_ERROR))
-#define SET_PHASES (PH(ST_INSTANTIATED) | PH(ST_INITIALIZATION) | PH(ST_STEP_COMPLETE))
+#define SET_PHASES (PH(ST_INSTANTIATED) | PH(ST_INITIALIZATION) | PH(ST_STEP))
 
 static fmi2Status get_values(fmi2Component c, const char *fn, const fmi2ValueReference vr[],
                              size_t nvr, ModelVarType type, void *value)
@@ -491,50 +453,25 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 /* ---- FMU state ---- */
 
-static size_t snapshot_size(void) { return sizeof(SnapshotHeader) + model_data_size(); }
+static size_t snapshot_size(void) { return fmu_snapshot_size(); }
 
 static void write_snapshot(const Instance *in, void *dst)
 {
-    SnapshotHeader h;
-    h.magic = SNAPSHOT_MAGIC;
-    h.version = SNAPSHOT_VERSION;
-    h.data_size = model_data_size();
-    h.time = in->time;
-    h.phase = (int)in->phase;
-    memcpy(dst, &h, sizeof h);
-    memcpy((char *)dst + sizeof h, in->data, model_data_size());
+    fmu_snapshot_write(dst, SNAPSHOT_MAGIC, in->time, in->phase, in->data);
 }
 
 /* Checks a snapshot's header; 0 when it fits this binary. */
 static int snapshot_invalid(Instance *in, const char *fn, const void *src, size_t size)
 {
-    SnapshotHeader h;
-    if (size != snapshot_size()) {
-        fail(in, "%s: state of %lu bytes, this FMU's states have %lu bytes", fn,
-             (unsigned long)size, (unsigned long)snapshot_size());
-        return 1;
-    }
-    memcpy(&h, src, sizeof h);
-    if (h.magic != SNAPSHOT_MAGIC || h.version != SNAPSHOT_VERSION ||
-        h.data_size != model_data_size()) {
-        fail(in, "%s: the bytes are not a state of this FMU (wrong magic, version or size)", fn);
-        return 1;
-    }
-    if (h.phase != ST_INSTANTIATED && h.phase != ST_INITIALIZATION &&
-        h.phase != ST_STEP_COMPLETE && h.phase != ST_TERMINATED) {
-        fail(in, "%s: the state records an invalid phase %d", fn, h.phase);
-        return 1;
-    }
-    return 0;
+    char why[256];
+    if (!fmu_snapshot_invalid(src, size, SNAPSHOT_MAGIC, why, sizeof why)) return 0;
+    fail(in, "%s: %s", fn, why);
+    return 1;
 }
 
 static void read_snapshot(Instance *in, const void *src)
 {
-    SnapshotHeader h;
-    memcpy(&h, src, sizeof h);
-    in->time = h.time;
-    in->phase = (FmuPhase)h.phase;
-    memcpy(in->data, (const char *)src + sizeof h, model_data_size());
+    fmu_snapshot_read(src, &in->time, &in->phase, in->data);
     in->outputs_stale = 1;
 }
 
@@ -653,7 +590,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     char msg[512];
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!in) return fmi2Error;
-    if (not_allowed(in, "fmi2DoStep", PH(ST_STEP_COMPLETE))) return fmi2Error;
+    if (not_allowed(in, "fmi2DoStep", PH(ST_STEP))) return fmi2Error;
     if (!isfinite(h) || h < 0.0)
         return fail(in, "fmi2DoStep: communicationStepSize = %g s: must be finite and >= 0", h);
     if (!isfinite(tc) || fabs(tc - in->time) > 1e-9 * (1.0 + fabs(in->time)))
