@@ -138,7 +138,7 @@ def _fly(sc, out: Path, native: bool, **kwargs) -> dict:
 def _per_step(t: dict) -> dict[str, float]:
     c = t.get("controller", {})
     steps = max(1, int(c.get("steps", 0) or 1))
-    parts = ("wall", "wait", "receive", "traffic", "planner", "cascades", "io", "cpu")
+    parts = ("wall", "wait", "receive", "traffic", "planner", "cascades", "io", "team", "cpu")
     return {k: 1e6 * float(c.get(k, 0.0)) / steps for k in parts}
 
 
@@ -154,7 +154,7 @@ def _line(label: str, t: dict) -> str:
     p = _per_step(t)
     return (f"{label:<22} x{t['real_time_factor']:7.2f} real time  {t['wall_time_s']:6.2f} s for {t['sim_time_s']:g} s  "
             f"per step {p['wall']:6.0f} us (wait {p['wait']:5.0f}, planner {p['planner']:4.0f}, cascades {p['cascades']:4.0f}, "
-            f"I/O {p['io']:4.0f}; controller CPU {p['cpu']:5.0f} us)  {t['rss_mb_per_vehicle']:5.1f} MB/vehicle  "
+            f"I/O {p['io']:4.0f}, team call {p['team']:4.0f}; controller CPU {p['cpu']:5.0f} us)  {t['rss_mb_per_vehicle']:5.1f} MB/vehicle  "
             f"{t['load'].text()}\n{'':<22} {_waits(t)}")  # fmt: skip
 
 
@@ -373,16 +373,18 @@ def main(argv: list[str] | None = None) -> int:
     if s:
         p = _per_step(s["compiled"])
         print(f"- scenario 1 compiled: per team step {p['wall']:.0f} us; the controller spends {p['planner']:.0f} us in the "
-              f"planner (Python, controller/team) and {p['cascades']:.0f} us in cascade calls, {p['io']:.0f} us answering "
-              f"(encode + send + control rows), {p['receive']:.0f} us reading; the rest is waiting for the gateway, whose "
-              f"step of the three vehicles is one compiled call. `python bench/cascade.py` and `python bench/gateway.py` "
-              f"give the parts alone.")  # fmt: skip
+              f"planner (Python, controller/team), {p['team']:.0f} us in the compiled team calls (reading, decoding, cascades, "
+              f"answers and control rows of the team: controller/autopilot/compiled_team.py), {p['cascades'] + p['io']:.0f} us "
+              f"in the Python loop's cascades and answers (0 when the team call flies), {p['receive']:.0f} us reading in "
+              f"Python; the rest is waiting for the gateway, whose step of the three vehicles is one compiled call. "
+              f"`python bench/cascade.py` and `python bench/gateway.py` give the parts alone.")  # fmt: skip
     big = results.get("team100")
     if big:
         p = _per_step(big["compiled"])
         print(f"- 100 vehicles compiled: {p['wall'] / 100:.1f} us per vehicle and step: planner {p['planner'] / 100:.1f}, "
-              f"cascades {p['cascades'] / 100:.1f}, answers {p['io'] / 100:.1f}, reading {p['receive'] / 100:.1f} us — "
-              f"the per-vehicle Python left in the controller (its loop over the vehicles, the control rows, the planner).")
+              f"compiled team calls {p['team'] / 100:.1f} (read, decode, cascade, answer, row), Python cascades "
+              f"{p['cascades'] / 100:.1f}, answers {p['io'] / 100:.1f}, reading {p['receive'] / 100:.1f} us, waiting "
+              f"{p['wait'] / 100:.1f} us (mostly the gateway's step).")
     (tmp / "bench_run.json").write_text(json.dumps(results, indent=1, default=str), encoding="utf-8")
     print(f"\nraw figures: {tmp / 'bench_run.json'}")
     return 0

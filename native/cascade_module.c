@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "cascade.h"
+#include "cascade_api.h"
 
 typedef struct {
     PyObject_HEAD
@@ -160,6 +161,7 @@ static PyObject *Cascade_set_constants(CascadeObject *self, PyObject *spec)
 static int Cascade_init(CascadeObject *self, PyObject *args, PyObject *kwds)
 {
     PyObject *spec, *r;
+    (void)kwds;
     if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &spec))
         return -1;
     memset(&self->c, 0, sizeof self->c);
@@ -206,6 +208,7 @@ static PyObject *Cascade_step(CascadeObject *self, PyObject *const *args, Py_ssi
 static PyObject *Cascade_mixer(CascadeObject *self, PyObject *unused)
 {
     double *o = self->out, w[4];
+    (void)unused;
     qc_mix_plus_full(o[3], o[4], o[5], o[6], self->c.b, self->c.d, self->c.omega_max, w, self->achieved, self->clipped);
     return Py_BuildValue("((dddd)NNNN)", self->achieved[0], self->achieved[1], self->achieved[2], self->achieved[3],
                          PyBool_FromLong(self->clipped[0]), PyBool_FromLong(self->clipped[1]), PyBool_FromLong(self->clipped[2]),
@@ -217,6 +220,7 @@ static PyObject *Cascade_get_state(CascadeObject *self, PyObject *unused)
 {
     qc_cascade *c = &self->c;
     PyObject *held;
+    (void)unused;
     if (c->held_valid)
         held = Py_BuildValue("(ddddddd)", c->held[0], c->held[1], c->held[2], c->held[3], c->held[4], c->held[5], c->held[6]);
     else {
@@ -291,6 +295,7 @@ static PyTypeObject CascadeType = {
 static PyObject *mix_plus(PyObject *m, PyObject *args)
 {
     double u[4], b, d, om, w[4];
+    (void)m;
     if (!PyArg_ParseTuple(args, "ddddddd", &u[0], &u[1], &u[2], &u[3], &b, &d, &om))
         return NULL;
     qc_mix_plus(u[0], u[1], u[2], u[3], b, d, om, w);
@@ -305,12 +310,26 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "quadcosim.controller.laws._cascade",
     "One vehicle's control cascade in plain C, with this thin CPython wrapper (see quadcosim.controller.laws.native)", -1,
-    methods,
+    methods, NULL, NULL, NULL, NULL,
 };
+
+/* What the other compiled modules take from this one (see cascade_api.h): the qc_cascade of a
+ * Cascade object, so that a team's compiled step flies the very state the object holds. */
+static qc_cascade *cascade_state(PyObject *obj)
+{
+    if (!PyObject_TypeCheck(obj, &CascadeType)) {
+        PyErr_Format(PyExc_TypeError, "expected a compiled Cascade (quadcosim.controller.laws._cascade.Cascade), got %.100s",
+                     Py_TYPE(obj)->tp_name);
+        return NULL;
+    }
+    return &((CascadeObject *)obj)->c;
+}
+
+static qc_cascade_api api = {QC_CASCADE_API_VERSION, cascade_state, qc_cascade_step};
 
 PyMODINIT_FUNC PyInit__cascade(void)
 {
-    PyObject *mod;
+    PyObject *mod, *capsule;
     if (PyType_Ready(&CascadeType) < 0)
         return NULL;
     mod = PyModule_Create(&module);
@@ -318,6 +337,12 @@ PyMODINIT_FUNC PyInit__cascade(void)
         return NULL;
     Py_INCREF(&CascadeType);
     if (PyModule_AddObject(mod, "Cascade", (PyObject *)&CascadeType) < 0) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    capsule = PyCapsule_New(&api, QC_CASCADE_CAPSULE, NULL);
+    if (capsule == NULL || PyModule_AddObject(mod, "_C_API", capsule) < 0) {
+        Py_XDECREF(capsule);
         Py_DECREF(mod);
         return NULL;
     }

@@ -21,6 +21,7 @@ what the log becomes when it closes (``.spool``: it stays the spool the results 
 
 from __future__ import annotations
 
+from array import array
 from pathlib import Path
 
 from quadcosim.controller.team.planner import MODES as PLANNER_MODES
@@ -119,6 +120,23 @@ class ControlLog:
             spool.add((time_usec / 1e6, x_ref, y_ref, z_ref, *values, *est, m))
         else:
             spool.add((time_usec / 1e6, x_ref, y_ref, z_ref, *values, m))
+
+    def mode_value(self, mode: str) -> float:
+        """The number the ``mode`` column holds for ``mode`` (one of :data:`MODES`)."""
+        m = self._mode_index.get(mode)
+        return m if m is not None else self._spool.label_index(len(self.columns) - 1, mode)
+
+    def add_rows(self, data: bytes) -> None:
+        """Add whole rows given as native float64 bytes (a compiled team step's rows: the
+        numbers :meth:`write_values` adds, decimation already applied)."""
+        spool = self._spool
+        if spool is None or not data:
+            return
+        if len(data) % (8 * len(self.columns)):
+            raise ValueError(f"rows of {len(self.columns)} float64 expected, got {len(data)} bytes")
+        rows = array("d")
+        rows.frombytes(data)
+        spool.add(rows)
 
     def close(self) -> None:
         """Write the table (a ``.spool`` path keeps the spool for the results merge), then release it (idempotent)."""

@@ -377,6 +377,46 @@ class HilClient:
                 return True
         return False
 
+    # -- the state a compiled team step mirrors ------------------------------------------------
+
+    def link_state(self) -> tuple:
+        """The link state a compiled team step (:mod:`.compiled_team`) flies on, as its
+        ``Team.adopt`` takes it after the vehicle's index: descriptor (-1 closed), ``time_usec``,
+        the pending sensor, state and odometry stamps, the answered stamp, the next heartbeat,
+        :attr:`values`, the last good controls, the last answer, a re-sent set pending, and
+        whether the parser holds bytes."""
+        return (self.fileno(), self.time_usec, self._sensor_usec, self._state_usec, self._odometry_usec,
+                self._answered_usec, self._hb_next, self.values, self._good, self._last_answer, self._pending_repeat,
+                bool(self.parser.pending))  # fmt: skip
+
+    def set_link_state(self, exported: tuple) -> None:
+        """Take the link state a compiled team step flew on (its ``Team.export``): the fields of
+        :meth:`link_state`, the counters it added since, the payloads it received since."""
+        (t, s, st, o, a, hb, values, good, last, repeat, (sets, answers, hbs, frames),
+         (sensor, state, odometry, gps)) = exported  # fmt: skip
+        self.time_usec, self._sensor_usec, self._state_usec, self._odometry_usec = t, s, st, o
+        self._answered_usec, self._hb_next = a, hb
+        self.values = values
+        self._state = None
+        self._good[:] = good
+        self._last_answer = last
+        self._pending_repeat = repeat
+        c = self.counters
+        c["frame_sets"] += sets
+        c["answers"] += answers
+        c["heartbeats_sent"] += hbs
+        self.parser.counters.frames += frames
+        if sensor is not None:
+            self._sensor_payload = sensor
+        if state is not None:
+            self._state_payload = state
+        if odometry is not None:
+            self._odometry_payload = odometry
+        if gps is not None:
+            self._gps_payload = gps
+            if self.estimator is not None:
+                self._gps_pending = gps
+
     # -- sending ----------------------------------------------------------------------------------
 
     def send_controls(self, controls: Sequence[float], armed: bool = True, lockstep: bool = True) -> None:

@@ -38,6 +38,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from quadcosim.controller.autopilot import compiled_team
 from quadcosim.controller.autopilot.cascades import build_cascade, make_estimator
 from quadcosim.controller.autopilot.control_log import ControlLog
 from quadcosim.controller.autopilot.fleet_link import FleetLink, RunEnded
@@ -71,6 +72,9 @@ class TeamTiming:
     traffic: float = 0.0
     #: answering the gateways and writing the control CSVs
     io: float = 0.0
+    #: the compiled team step's calls (reading, decoding, cascades, answers, control rows of the
+    #: whole team; :mod:`.compiled_team`), when it flies
+    team: float = 0.0
     #: CPU time of this process over the flight (user + system): unlike the wall times above,
     #: it does not count time the machine gave to other processes
     cpu: float = 0.0
@@ -81,12 +85,12 @@ class TeamTiming:
     compiled: bool = False
 
     def as_dict(self) -> dict[str, float]:
-        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "receive", "planner", "cascades", "traffic", "io", "cpu")}
+        d = {k: getattr(self, k) for k in ("steps", "wall", "wait", "receive", "planner", "cascades", "traffic", "io", "team", "cpu")}
         d["waiting"] = dict(self.waiting)
         d["compiled"] = self.compiled
         if self.steps:
             d["per_step_us"] = 1e6 * self.wall / self.steps
-            d["per_step_control_us"] = 1e6 * (self.planner + self.cascades) / self.steps
+            d["per_step_control_us"] = 1e6 * (self.planner + self.cascades + self.team) / self.steps
         return d
 
 
@@ -233,17 +237,28 @@ class TeamStep:
         self.refs: Sequence[Sequence[float]] = ()
         self.mode = ""
         self.armed: Sequence[bool] = ()
+        #: the planner's references as one array (:meth:`.TeamPlanner.update_array`, for the compiled team step)
+        self.array_refs = False
 
-    def plan(self, t_us: int) -> None:
-        """Run the planner for time ``t_us`` [µs] (the leader's state of that time is in)."""
+    def plan(self, t_us: int, leader_values: Sequence[float] | None = None) -> None:
+        """Run the planner for time ``t_us`` [µs] (the leader's state of that time is in; its 13
+        floats ``leader_values`` when the caller holds them, else its client's)."""
         t = t_us / 1e6
         planner, timing = self.planner, self.timing
         a = time.perf_counter()
         tracks = self.traffic.tracks_at(t_us, self.broadcast_wait) if self.traffic is not None else None
         b = time.perf_counter()
         leader = planner.leader
-        self.states[leader] = self.clients[leader].state if planner.senses_leader else None
-        self.refs = planner.update_values(t, self.states, tracks)
+        if not planner.senses_leader:
+            self.states[leader] = None
+        elif leader_values is not None:
+            self.states[leader] = VehicleState.from_values(leader_values)
+        else:
+            self.states[leader] = self.clients[leader].state
+        if self.array_refs:
+            self.refs = compiled_team.Rows(planner.update_array(t, self.states, tracks))
+        else:
+            self.refs = planner.update_values(t, self.states, tracks)
         self.mode = "takeoff" if t < self.climb_time else planner.mode
         self.armed = planner.armed
         timing.traffic += b - a
@@ -351,6 +366,7 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
     clients = [HilClient(system_id(i), ports.hil_port(i, cfg.port_offset), home=home, name=f"vehicle {i} ({v.name})",
                          estimator=make_estimator(scenario, home), odometry=exact) for i, v in enumerate(team)]  # fmt: skip
     fleet = None
+    team_core = None
     links: list = []
     ground_hook = None
     if cfg.ground_links:
@@ -374,7 +390,10 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
         t_wall0 = time.monotonic()
         cpu0 = time.process_time()
-        if lockstep:
+        if lockstep and compiled_team.usable(team_step):
+            team_core = compiled_team.CompiledTeam(team_step, fleet, grace)
+            team_core.fly(planner.leader, dt_usec, end_usec, stop)
+        elif lockstep:
             _fly_lockstep(fleet, planner.leader, dt_usec, end_usec, team_step.plan, team_step.answer, stop)
         else:
             _fly_realtime(fleet, planner.leader, end_usec, team_step.plan, team_step.answer_all, stop)
@@ -386,6 +405,8 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             timing.receive = fleet.receive_time
             timing.waiting = fleet.waiter.counters
         timing.compiled = any(isinstance(c, CompiledCascade) for c in cascades)
+        if team_core is not None:
+            team_core.finish()
         _close_all(logs, fleet, clients, traffic, links)
         if ground_hook is not None:
             ground_hook.close()

@@ -95,6 +95,31 @@ ZERO3 = np.zeros(3)
 ZERO3.flags.writeable = False
 
 
+class _FnTable(dict):
+    """The followers' reference functions by team index; :attr:`version` counts the changes
+    (the vectorised step keeps what it learnt of them until the next change)."""
+
+    version = 0
+
+    def __setitem__(self, key, value) -> None:
+        super().__setitem__(key, value)
+        self.version += 1
+
+
+class _RigidSlot:
+    """Reference function of follower ``k`` in its rigid slot about the leader
+    (:func:`.formation.rigid_slot` with the planner's current offsets, frame and heading)."""
+
+    __slots__ = ("planner", "k")
+
+    def __init__(self, planner: "TeamPlanner", k: int) -> None:
+        self.planner, self.k = planner, k
+
+    def __call__(self, t: float):
+        pl = self.planner
+        return rigid_slot(pl._leader_fn(t), pl._offsets[self.k], pl.form.frame, pl._heading)
+
+
 @dataclass
 class _ActiveBypass:
     name: str
@@ -177,7 +202,8 @@ class TeamPlanner:
         #: time of the vertical blend from the start heights to the formation altitude [s]
         self.climb_time = max(1.0, 1.875 * dz / (0.8 * self.limit)) if dz > 1e-9 else 0.0
         join_t0 = self.climb_time if sc.start == "ground" else 0.0
-        self._fn: dict[int, RefFn] = {}
+        self._fn: dict[int, RefFn] = _FnTable()
+        self._rigid_cache: tuple = (None, None, None, None)
         leader0 = self._leader_fn(0.0)[0]
         about = self._leader_fn
         for k, i in enumerate(self.followers):
@@ -239,7 +265,7 @@ class TeamPlanner:
         return lambda t: rigid_slot(self._leader_fn(t), rel, "world")
 
     def _rigid_fn(self, k: int) -> RefFn:
-        return lambda t: rigid_slot(self._leader_fn(t), self._offsets[k], self.form.frame, self._heading)
+        return _RigidSlot(self, k)
 
     def _trail_fn(self, k: int) -> RefFn:
         return lambda t: trail_slot(self.path, t, self._lags[k])
@@ -569,7 +595,7 @@ class TeamPlanner:
         The leader flies at ``RESUME_SPEED_FACTOR`` of its cruise speed meanwhile, which leaves
         the followers that must catch up room within the velocity limit.
         """
-        old_path, old_fn = self.path, dict(self._fn)
+        old_path, old_fn = self.path, _FnTable(self._fn)
         cfg = self.path.profile
         s, sd, _ = cfg(t)
         self.path = PathReference(self.path.geometry,
@@ -683,8 +709,11 @@ class TeamPlanner:
         t: float,
         team_states: Sequence[VehicleState | None],
         obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None,
-    ) -> list[list]:
-        """One step of the planner: every vehicle's (p, v, a) at time t (see :meth:`update`)."""
+        rows: np.ndarray | None = None,
+    ) -> list[list] | None:
+        """One step of the planner: every vehicle's (p, v, a) at time t (see :meth:`update`);
+        with ``rows`` (an (n, ≥ 9) array) written there when nothing but the slots shapes them
+        (then None is returned), else returned as lists."""
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t!r}")
         if len(team_states) != len(self.team):
@@ -706,6 +735,12 @@ class TeamPlanner:
             self._advance_modes(t)
             self._update_heading(t, dt)
 
+        if rows is not None and (commanded or self._climb_done(t) and self._evasion_idle()):
+            # nothing moves the rows after the slots: the slots straight into the array
+            self._rows_into(t, rows)
+            if not commanded:
+                self._last_leader = self._leader_fn(t)
+            return None
         refs: list[list[np.ndarray]] = [None] * len(self.team)  # type: ignore[list-item]
         refs[self.leader] = list(self._leader_fn(t))
         for i in self.followers:
@@ -715,6 +750,83 @@ class TeamPlanner:
             self._evasion(t, dt, refs)
             self._last_leader = (refs[self.leader][0], refs[self.leader][1], refs[self.leader][2])
         return refs
+
+    def _climb_done(self, t: float) -> bool:
+        """:meth:`_climb` changes nothing at ``t``."""
+        return self.climb_time <= 0.0 or t / self.climb_time >= 1.0
+
+    def _evasion_idle(self) -> bool:
+        """:meth:`_evasion` changes nothing (and keeps no state) at this step."""
+        return (self._target_offset == 0.0 and self._offset.w == 0.0 and self._offset.w_dot == 0.0
+                and all(tr.empty for tr in self.tracks.values()))  # fmt: skip
+
+    def _rigid_followers(self, t: float) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """The followers whose reference at ``t`` is their rigid slot (an ended blend's target
+        counts: a blend past its end is its target, and time does not go back) as team indices
+        and slot numbers, and the other followers."""
+        fn = self._fn
+        version, idx, ks, others = self._rigid_cache
+        if version != fn.version or others:
+            idx_l, ks_l, others = [], [], []
+            for i in self.followers:
+                f = fn[i]
+                while isinstance(f, Blend) and (t - f.t0) / f.duration >= 1.0:
+                    f = f.b
+                if isinstance(f, _RigidSlot) and f.planner is self:
+                    idx_l.append(i)
+                    ks_l.append(f.k)
+                else:
+                    others.append(i)
+            idx, ks = np.array(idx_l, dtype=np.intp), np.array(ks_l, dtype=np.intp)
+            self._rigid_cache = (fn.version, idx, ks, others)
+        return idx, ks, others
+
+    def _offset_array(self) -> np.ndarray:
+        """The slot offsets as an (n_followers, 3) array (rebuilt when they are replaced)."""
+        cached = getattr(self, "_offsets_cache", None)
+        if cached is None or cached[0] is not self._offsets:
+            arr = np.array([np.asarray(o, dtype=float) for o in self._offsets], dtype=float).reshape(len(self._offsets), 3)
+            cached = self._offsets_cache = (self._offsets, arr)
+        return cached[1]
+
+    def _rows_into(self, t: float, rows: np.ndarray) -> None:
+        """Every vehicle's (p, v, a) at ``t`` into ``rows[:, 0:9]``: the rigid slots for all
+        followers at once (the same operations as :func:`.formation.rigid_slot`, element by
+        element), the others as :meth:`_references` evaluates them."""
+        lp, lv, la = self._leader_fn(t)
+        rows[self.leader, 0:3] = lp
+        rows[self.leader, 3:6] = lv
+        rows[self.leader, 6:9] = la
+        idx, ks, others = self._rigid_followers(t)
+        if len(idx):
+            o = self._offset_array()[ks]
+            if self.form.frame == "world":
+                rows[idx, 0:3] = lp + o
+                rows[idx, 3:6] = lv
+                rows[idx, 6:9] = la
+            elif self.form.frame == "leader_heading":
+                h = self._heading
+                c, s = math.cos(h.psi), math.sin(h.psi)
+                ro = np.empty_like(o)
+                ro[:, 0] = c * o[:, 0] - s * o[:, 1]
+                ro[:, 1] = s * o[:, 0] + c * o[:, 1]
+                ro[:, 2] = o[:, 2]
+                dro = np.empty_like(o)
+                dro[:, 0] = -s * o[:, 0] - c * o[:, 1]
+                dro[:, 1] = c * o[:, 0] - s * o[:, 1]
+                dro[:, 2] = 0.0
+                flat = ro.copy()
+                flat[:, 2] = 0.0
+                rows[idx, 0:3] = lp + ro
+                rows[idx, 3:6] = lv + h.rate * dro
+                rows[idx, 6:9] = la + h.accel * dro - h.rate**2 * flat
+            else:
+                raise ValueError(f"frame {self.form.frame!r}: allowed 'world', 'leader_heading'")
+        for i in others:
+            p, v, a = self._fn[i](t)
+            rows[i, 0:3] = p
+            rows[i, 3:6] = v
+            rows[i, 6:9] = a
 
     def update(
         self,
@@ -758,6 +870,23 @@ class TeamPlanner:
         rows = np.array(refs, dtype=float).reshape(len(refs), 9).tolist()
         yaw = self._yaw
         return [(*row, yaw[i], 0.0) for i, row in enumerate(rows)]
+
+    def update_array(
+        self,
+        t: float,
+        team_states: Sequence[VehicleState | None],
+        obstacle_tracks: Mapping[str, tuple[float, Sequence[float]]] | None = None,
+    ) -> np.ndarray:
+        """:meth:`update_values` as one (n, 11) float64 array (row ``i``: vehicle ``i``'s 11
+        floats, the same numbers), the team's rigid slots computed for all followers at once."""
+        n = len(self.team)
+        rows = np.empty((n, 11))
+        refs = self._references(t, team_states, obstacle_tracks, rows)
+        if refs is not None:
+            rows[:, 0:9] = np.array(refs, dtype=float).reshape(n, 9)
+        rows[:, 9] = self._yaw
+        rows[:, 10] = 0.0
+        return rows
 
     def _sensed_leader(self, t: float, state: VehicleState | None) -> Sequence[float]:
         """The leader's position NED [m]: its state, or its reference when the state is missing or bad."""

@@ -413,3 +413,123 @@ def test_the_compiled_paths_fly_as_the_python_reference(tmp_path, monkeypatch, f
     assert any(k.endswith(".parquet") for k in runs["compiled"]) and any(k.endswith(".tlog") for k in runs["compiled"])
     different = [k for k in runs["compiled"] if runs["compiled"][k] != runs["reference"][k]]
     assert different == []
+
+
+# -- the compiled team step answers as the Python loop, unusual bytes included --------------------
+
+
+def _scripted_gateway(server: socket.socket, sysid: int, steps: int, dt_us: int, pos, tricks: dict, wire: list) -> None:
+    """One vehicle's gateway for the team test: a frame set per step, each sent once its answer
+    to the one before is in; ``tricks`` by step: ``garbage`` before the set, ``split`` in two
+    writes, ``repeat`` (the set sent again after its answer, to be answered again). Every byte
+    the controller sends is kept in ``wire``."""
+    conn, _ = server.accept()
+    conn.settimeout(10.0)
+    enc = framing.Encoder(sysid, messages.SIMULATOR_COMPONENT_ID)
+    parser = framing.FrameParser(accept_msgids=(messages.MSG_HIL_ACTUATOR_CONTROLS,))
+
+    def answer_of(t_us: int) -> None:
+        while True:
+            data = conn.recv(4096)
+            assert data, "the controller closed the link"
+            wire.append(data)
+            if any(messages.decode_hil_actuator_controls(f.payload).time_usec == t_us for f in parser.feed(data)):
+                return
+
+    try:
+        for k in range(steps):
+            t_us = k * dt_us
+            p = (pos[0] + 0.01 * k, pos[1], pos[2] - 0.002 * k)
+            data = _frames(enc, t_us, p)
+            trick = tricks.get(k)
+            if trick == "garbage":
+                conn.sendall(b"\xfd\x03garbage" + data)
+            elif trick == "split":
+                conn.sendall(data[:7])
+                time.sleep(0.01)
+                conn.sendall(data[7:])
+            else:
+                conn.sendall(data)
+            answer_of(t_us)
+            if trick == "repeat":
+                conn.sendall(data)
+                answer_of(t_us)
+    finally:
+        conn.close()
+
+
+def _fly_scripted_team(tmp_path, compiled: bool, steps: int = 40) -> tuple[list[bytes], list[bytes], dict]:
+    """Scenario 1's team (3 vehicles, ANFIS) against three scripted gateways, by the compiled
+    team step or by the Python loop; returns each link's bytes, each control spool, the counters."""
+    from quadcosim.controller.autopilot import compiled_team
+    from quadcosim.controller.autopilot.process import Status
+    from quadcosim.controller.autopilot.team_flight import TeamStep, TeamTiming, _fly_lockstep
+    from quadcosim.controller.team.planner import TeamPlanner
+    from quadcosim.core.schema.run import RunConfig
+    from quadcosim.core.schema.scenario import load_scenario
+    from pathlib import Path
+
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper_scenario1.toml")
+    dt_us = int(round(sc.dt * 1e6))
+    tricks = [{}, {3: "garbage", 6: "split", 9: "repeat", 12: "garbage", 13: "repeat"}, {20: "split"}]
+    servers, wires, threads = [], [[], [], []], []
+    for i, v in enumerate(sc.team):
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        servers.append(s)
+        pos = (float(v.position[0]), float(v.position[1]), -10.0)
+        threads.append(threading.Thread(target=_scripted_gateway, args=(s, i + 1, steps, dt_us, pos, tricks[i], wires[i]),
+                                        daemon=True))  # fmt: skip
+        threads[-1].start()
+    clients = [HilClient(i + 1, s.getsockname()[1], home=HOME, name=f"vehicle {i}") for i, s in enumerate(servers)]
+    for c in clients:
+        c.connect(timeout=5.0)
+    cascades = [build_cascade(v.vehicle, "anfis") for v in sc.team]
+    logs = [ControlLog(tmp_path / f"{i}.control.spool", 1, sc.dt) for i in range(len(sc.team))]
+    timing = TeamTiming()
+    step = TeamStep(sc, RunConfig(), clients, cascades, TeamPlanner(sc), logs, None, (), (steps - 1) * dt_us,
+                    Status(None), timing)  # fmt: skip
+    fleet = FleetLink(clients, 10.0, (steps - 1) * dt_us, 0.0)
+    try:
+        if compiled:
+            assert compiled_team.usable(step)
+            team = compiled_team.CompiledTeam(step, fleet, (steps - 1) * dt_us)
+            try:
+                team.fly(step.planner.leader, dt_us, (steps - 1) * dt_us, None)
+            finally:
+                team.finish()
+        else:
+            _fly_lockstep(fleet, step.planner.leader, dt_us, (steps - 1) * dt_us, step.plan, step.answer, None)
+    finally:
+        for lg in logs:
+            lg.close()
+        fleet.close()
+        for t in threads:
+            t.join(10.0)
+        for s in servers:
+            s.close()
+    spools = [(tmp_path / f"{i}.control.spool").read_bytes() for i in range(len(sc.team))]
+    counters = [(dict(c.counters), c.parser.counters) for c in clients]
+    return [b"".join(w) for w in wires], spools, {"counters": counters, "timing": timing}
+
+
+def test_the_compiled_team_step_answers_as_the_python_loop(tmp_path):
+    """Three links, one with garbage, split frames and re-sent sets: the compiled team step
+    (``native/team_module.c``) sends the same bytes, writes the same control rows and counts
+    the same as the Python loop over the vehicles (which hands it the unusual cases)."""
+    from quadcosim.controller.autopilot import compiled_team
+
+    if not compiled_team.NATIVE:
+        pytest.skip("the compiled team step is not built (pip install -e .)")
+    (tmp_path / "c").mkdir()
+    (tmp_path / "p").mkdir()
+    wire_c, spool_c, info_c = _fly_scripted_team(tmp_path / "c", compiled=True)
+    wire_p, spool_p, info_p = _fly_scripted_team(tmp_path / "p", compiled=False)
+    assert [len(w) for w in wire_c] == [len(w) for w in wire_p]
+    assert wire_c == wire_p
+    assert spool_c == spool_p
+    assert info_c["counters"] == info_p["counters"]
+    assert info_c["counters"][1][0]["reanswers"] == 2 and info_c["counters"][1][1].bad_header + \
+        info_c["counters"][1][1].bytes_skipped > 0  # fmt: skip
+    assert info_c["timing"].team > 0.0 and info_p["timing"].team == 0.0

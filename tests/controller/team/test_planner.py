@@ -259,3 +259,50 @@ def _without_tracks(sc: Scenario) -> Scenario:
     data = _as_dict(sc)
     data["moving_obstacles"] = []
     return parse_scenario(data)
+
+
+# -- the vectorised step ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["paper_scenario1", "paper_scenario2_static", "takeoff", "paper_disturbance"])
+def test_update_array_equals_update_values_bit_for_bit(name):
+    """The team's references as one array (rigid slots of all followers at once) are the
+    numbers of update_values, through joins, climbs, line formation and bypasses."""
+    from pathlib import Path
+
+    from quadcosim.core.schema.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[3] / "scenarios" / f"{name}.toml")
+    a, b = TeamPlanner(sc), TeamPlanner(sc)
+    states = [None] * len(sc.team)
+    for k in range(0, sc.steps, 3):
+        t = k * sc.dt
+        assert [tuple(r) for r in b.update_array(t, states).tolist()] == a.update_values(t, states), t
+    assert a.mode == b.mode and a.events == b.events
+
+
+def test_update_array_equals_update_values_for_a_large_heading_frame_team_and_commands():
+    """A 30-vehicle team in the leader's heading frame on a turning path, with a ground
+    station's leader target and formation change: the same numbers either way."""
+    from quadcosim.core.schema.scenario import default_triangle_offsets, load_scenario, parse_scenario, scenario_to_dict
+    from pathlib import Path
+
+    base = load_scenario(Path(__file__).resolve().parents[3] / "scenarios" / "paper_scenario1.toml")
+    data = scenario_to_dict(base)
+    offsets = default_triangle_offsets(29, 5.0)
+    data["formation"]["offsets"] = [list(o[:2]) for o in offsets]
+    data["formation"]["frame"] = "leader_heading"
+    data["team"] = [{"name": "leader", "role": "leader", "position": [0.0, 0.0]}] + [
+        {"name": f"f{k}", "role": "follower", "position": [o[0] + 0.5, o[1]]} for k, o in enumerate(offsets)]
+    sc = parse_scenario(data, "team of 30")
+    a, b = TeamPlanner(sc), TeamPlanner(sc)
+    states = [None] * len(sc.team)
+    for k in range(0, 6000, 2):
+        t = k * sc.dt
+        if k == 3000:
+            for p in (a, b):
+                p.set_leader_target(t, (40.0, 10.0, -12.0), yaw=0.3)
+        if k == 4000:
+            for p in (a, b):
+                assert p.set_formation(t, spacing=7.0) is None
+        assert [tuple(r) for r in b.update_array(t, states).tolist()] == a.update_values(t, states), t
