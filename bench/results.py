@@ -12,7 +12,10 @@ exit) and prints:
 - the whole command's wall time against the flight's wall time (the difference is start-up
   plus the end);
 - disk use per part of the results folder (``telemetry/``, ``mavlink/``, ``ulog/``, ``figures/``, …);
-- peak resident memory of the runner process and of each flying process (``timing.json``).
+- peak resident memory of the runner process, of each flying process and of the helpers that
+  write the results beside the runner (``logs``: the ground-station tlogs, ``draw``: the
+  animation) (``timing.json``). The runner's must not grow with the flight's length: compare
+  ``--durations 60 1500 --figures off``.
 
 The machine's load average is printed before and after each run: figures measured while other
 work ran are not comparable with idle ones.

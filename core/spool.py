@@ -230,11 +230,12 @@ def _write_csv(sp: Spool, target: Path) -> None:
 
 
 def _write_parquet(sp: Spool, target: Path) -> None:
-    from quadcosim.core.telemetry_table import ROW_GROUP, TableWriter
+    from quadcosim.core.telemetry_table import READ_ROWS, TableWriter
 
+    # read in pieces, written in whole row groups: one row group held, never the table
     with TableWriter(target, sp.columns, sp.labels) as w:
-        for block in sp.blocks(ROW_GROUP):
-            w.write(block)
+        for block in sp.blocks(READ_ROWS):
+            w.append(block)
 
 
 #: table formats a spool becomes, by the target's suffix (``.spool``: it stays a spool)

@@ -25,6 +25,9 @@ from quadcosim.core.units import unit_of
 
 #: rows per Parquet row group (a block of the writer is one row group)
 ROW_GROUP = 65536
+#: rows a reader or the merge works on at a time: a row group is read, merged and written in
+#: pieces of this many rows, so what they hold does not depend on the row group's size
+READ_ROWS = 8192
 UNITS_KEY = b"quadcosim.units"
 COMPRESSION = "zstd"
 
@@ -45,6 +48,19 @@ def _string_array(values: Sequence[str]):
     return pa.Array.from_buffers(pa.string(), len(data), [None, pa.py_buffer(offsets.tobytes()), pa.py_buffer(b"".join(data))])
 
 
+def _numeric_array(kind, values: np.ndarray, missing: np.ndarray | None = None):
+    """A pyarrow array of type ``kind`` on the buffer of the contiguous ``values`` (no copy), null
+    where ``missing``. ``pa.array`` on a NumPy array would import pandas (a third of a second
+    and some 30 MB the runner has no other use for) to check whether it was given a Series."""
+    pa = _pa()
+    validity = None
+    nulls = 0
+    if missing is not None and missing.any():
+        validity = pa.py_buffer(np.packbits(~missing, bitorder="little").tobytes())
+        nulls = int(np.count_nonzero(missing))
+    return pa.Array.from_buffers(kind, len(values), [validity, pa.py_buffer(values)], null_count=nulls)
+
+
 def table_schema(columns: Sequence[str], labels: Mapping[int, Sequence[str]] | None = None,
                  metadata: Mapping[str, str] | None = None):  # fmt: skip
     """The pyarrow schema of a telemetry table: float64 columns, dictionary strings for the
@@ -61,11 +77,17 @@ def table_schema(columns: Sequence[str], labels: Mapping[int, Sequence[str]] | N
 
 
 class TableWriter:
-    """Write a telemetry table to ``path`` block by block (each :meth:`write` is one row group).
+    """Write a telemetry table to ``path`` block by block.
 
     ``columns`` name the block's columns in order; a column in ``labels`` holds label indices
     (float, ``NaN`` for none) that become its strings. The file is complete after :meth:`close`;
     it is written to ``<path>.tmp`` and renamed then, so a reader never sees half a file.
+
+    Two ways in: :meth:`write` makes each block one row group; :meth:`append` gathers blocks of
+    any size into row groups of :data:`ROW_GROUP` rows (the last one shorter), so the file is the
+    same whatever the blocks' sizes. The rows gathered are held column by column in one buffer of
+    one row group (each column then goes to Parquet without a copy): the writer holds at most
+    one row group, never the table.
     """
 
     def __init__(self, path: str | Path, columns: Sequence[str], labels: Mapping[int, Sequence[str]] | None = None,
@@ -84,30 +106,71 @@ class TableWriter:
         )  # fmt: skip
         self._dicts = {k: _string_array(v) for k, v in self.labels.items()}
         self.rows = 0
+        #: rows gathered by :meth:`append`, column-major (column k is ``_buf[k, :_held]``)
+        self._buf: np.ndarray | None = None
+        self._held = 0
 
-    def write(self, block: np.ndarray) -> None:
-        """Append ``block`` (rows × columns, float64) as one row group."""
-        pa = _pa()
+    def _check(self, block: np.ndarray) -> None:
         if block.ndim != 2 or block.shape[1] != len(self.columns):
             raise ValueError(f"{self.path}: a block needs {len(self.columns)} columns, got shape {block.shape}")
-        if len(block) == 0:
+
+    def write(self, block: np.ndarray) -> None:
+        """Append ``block`` (rows × columns, float64) as one row group (rows gathered by
+        :meth:`append` are written first, as their own row group)."""
+        self._check(block)
+        self.flush()
+        self._write_columns(block.T, len(block))
+
+    def append(self, block: np.ndarray) -> None:
+        """Add ``block`` (rows × columns, float64) to the row group being gathered; each full
+        one (:data:`ROW_GROUP` rows) is written."""
+        self._check(block)
+        at = 0
+        while at < len(block):
+            if self._buf is None:
+                # pages are touched only as rows arrive: a short table costs only its rows
+                self._buf = np.empty((len(self.columns), ROW_GROUP))
+            n = min(ROW_GROUP - self._held, len(block) - at)
+            self._buf[:, self._held : self._held + n] = block[at : at + n].T
+            self._held += n
+            at += n
+            if self._held == ROW_GROUP:
+                self.flush()
+
+    def flush(self) -> None:
+        """Write the rows gathered by :meth:`append` as one row group (nothing without any)."""
+        if self._held:
+            held, self._held = self._held, 0
+            self._write_columns(self._buf, held)
+
+    @property
+    def held_rows(self) -> int:
+        """Rows gathered by :meth:`append` and not yet written (at most :data:`ROW_GROUP`)."""
+        return self._held
+
+    def _write_columns(self, cols: np.ndarray, n: int) -> None:
+        """Write one row group of ``n`` rows from ``cols`` (columns × ≥ n rows)."""
+        pa = _pa()
+        if n == 0:
             return
         arrays = []
         for k in range(len(self.columns)):
-            col = np.ascontiguousarray(block[:, k])
+            col = np.ascontiguousarray(cols[k, :n])
             if k in self.labels:
                 missing = ~np.isfinite(col)
                 codes = np.where(missing, 0, col).astype(np.int32)
-                indices = pa.array(codes, type=pa.int32(), mask=missing)
+                indices = _numeric_array(pa.int32(), codes, missing)
                 arrays.append(pa.DictionaryArray.from_arrays(indices, self._dicts[k]))
             else:
-                arrays.append(pa.array(col, type=pa.float64()))
+                arrays.append(_numeric_array(pa.float64(), col))
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema), row_group_size=ROW_GROUP)
-        self.rows += len(block)
+        self.rows += n
 
     def close(self) -> Path:
-        """Finish the file and put it at ``path``."""
+        """Write the rows still gathered, finish the file and put it at ``path``."""
         if self._writer is not None:
+            self.flush()
+            self._buf = None
             self._writer.close()
             self._writer = None
             self._tmp.replace(self.path)
@@ -115,6 +178,7 @@ class TableWriter:
 
     def abort(self) -> None:
         """Drop the half-written file."""
+        self._buf, self._held = None, 0
         if self._writer is not None:
             self._writer.close()
             self._writer = None

@@ -277,8 +277,7 @@ def run_scenario(
         t_fly = time.monotonic()
         if write_results:
             _preload_results(figures)
-            if figures:
-                finish.prestart_drawing(flight.folder)
+            finish.prestart(flight.folder, figures)  # the tlog writer and, with figures, the drawing child
         if progress:
             from quadcosim.flight.progress import ProgressBar
 
@@ -292,6 +291,7 @@ def run_scenario(
         status = "interrupted"
     except BaseException:
         unexpected = True
+        finish.cancel_prestarted(flight.folder)
         raise
     finally:
         if flight.keys is not None:

@@ -1,8 +1,10 @@
 """A telemetry file read block by block, so that what reads it holds one block, never the flight.
 
-A block is one Parquet row group of the file (the merge writes :data:`quadcosim.core.telemetry_table.ROW_GROUP`
-rows per group), or a slice of one when the reader asks for fewer rows (``block_rows``; the
-tests use it to cut a short flight into many blocks). Numeric columns come as float64 arrays,
+A block is at most :data:`quadcosim.core.telemetry_table.READ_ROWS` rows of one Parquet row group
+(the merge writes :data:`~quadcosim.core.telemetry_table.ROW_GROUP` rows per group), or fewer
+when the reader asks for fewer (``block_rows``; the tests use it to cut a short flight into many
+blocks). A row group is decoded a block at a time, so a reader's memory depends on neither the
+flight's length nor the row group's size. Numeric columns come as float64 arrays,
 text columns (``mode``) as object arrays of str (``""`` where a row has none).
 
 :class:`Clock` summarises a file's time column in one pass over that column alone: row count,
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadcosim.core.telemetry_table import READ_ROWS
 from quadcosim.results.layout import ResultsError
 
 __all__ = ["Block", "Clock", "iter_blocks", "vehicle_blocks", "clock_of", "row_count", "Window"]
@@ -42,32 +45,61 @@ def row_count(path: str | Path) -> int:
     return int(_file(path).metadata.num_rows)
 
 
+def _numbers(arr) -> np.ndarray:
+    """A pyarrow numeric array as NumPy: a view of its buffer when it has no nulls (nulls: NaN).
+
+    ``Array.to_numpy`` would import pandas (a third of a second, some 30 MB)."""
+    import pyarrow as pa
+
+    if isinstance(arr, pa.ChunkedArray):
+        arr = arr.combine_chunks()
+    kind = _NUMPY_OF.get(str(arr.type))
+    if kind is None or arr.null_count:
+        return arr.to_numpy(zero_copy_only=False)
+    size = np.dtype(kind).itemsize
+    return np.frombuffer(arr.buffers()[1], dtype=kind, count=len(arr), offset=arr.offset * size)
+
+
+#: pyarrow type → NumPy dtype of the arrays :func:`_numbers` views without a copy
+_NUMPY_OF = {"double": "<f8", "float": "<f4", "int32": "<i4", "int64": "<i8", "int16": "<i2", "int8": "i1"}
+
+
 def _values(col) -> np.ndarray:
     import pyarrow as pa
 
     from quadcosim.results.telemetry import is_text_type
 
     if not is_text_type(col.type):
-        return col.to_numpy().astype(np.float64, copy=False)
+        return _numbers(col).astype(np.float64, copy=False)
     if isinstance(col, pa.ChunkedArray):
         col = col.combine_chunks()
     if not pa.types.is_dictionary(col.type):
         return np.array(["" if v is None else v for v in col.to_pylist()], dtype=object)
     labels = np.array([*col.dictionary.to_pylist(), ""], dtype=object)
-    return labels[col.indices.fill_null(len(labels) - 1).to_numpy(zero_copy_only=False)]
+    idx = col.indices
+    if not idx.null_count:
+        return labels[_numbers(idx)]
+    # null codes point at the last label, "" (``fill_null`` would import pandas)
+    kind = _NUMPY_OF[str(idx.type)]
+    codes = np.frombuffer(idx.buffers()[1], dtype=kind, count=len(idx), offset=idx.offset * np.dtype(kind).itemsize).copy()
+    valid = np.unpackbits(np.frombuffer(idx.buffers()[0], dtype=np.uint8), bitorder="little")[idx.offset : idx.offset + len(idx)]
+    codes[valid == 0] = len(labels) - 1
+    return labels[codes]
 
 
 def iter_blocks(path: str | Path, columns: Sequence[str], block_rows: int | None = None,
-                t_from: float | None = None) -> Iterator[Block]:  # fmt: skip
+                t_from: float | None = None, groups: bool = False) -> Iterator[Block]:  # fmt: skip
     """The named columns of a Parquet telemetry file, one block after another, in row order.
 
     Parameters
     ----------
     path : the ``.parquet`` file
     columns : column names (each must be in the file)
-    block_rows : at most this many rows per block (default: one row group per block)
+    block_rows : at most this many rows per block (default :data:`~quadcosim.core.telemetry_table.READ_ROWS`)
     t_from : skip the row groups whose last time [s] is before this (read ``t`` among ``columns``
         to find where inside the first group kept it starts)
+    groups : without ``block_rows``, one block per row group (for a reader whose result depends
+        on where blocks start, such as the figure view; it then holds a row group of its columns)
     """
     pf = _file(path)
     names = list(dict.fromkeys(columns))
@@ -75,20 +107,23 @@ def iter_blocks(path: str | Path, columns: Sequence[str], block_rows: int | None
     if missing:
         raise ResultsError(f"{path}: no column(s) {missing}")
     t_at = pf.schema_arrow.names.index("t") if t_from is not None else None
+    step = max(int(block_rows), 1) if block_rows else None if groups else READ_ROWS
     for g in range(pf.num_row_groups):
         if t_at is not None:
             stats = pf.metadata.row_group(g).column(t_at).statistics
             if stats is not None and stats.has_min_max and float(stats.max) < t_from:
                 continue
-        try:
-            table = pf.read_row_group(g, columns=names)
-        except (OSError, ValueError) as exc:
-            raise ResultsError(f"cannot read telemetry file {path}: {exc}") from exc
-        block = {n: _values(table.column(n)) for n in names}
-        n = table.num_rows
-        step = block_rows if block_rows else n
-        for lo in range(0, n, max(step, 1)):
-            yield {k: v[lo : lo + step] for k, v in block.items()} if step < n else block
+        # one group at a time, decoded ``step`` rows at a time: blocks never span two groups
+        size = step or max(pf.metadata.row_group(g).num_rows, 1)
+        batches = pf.iter_batches(batch_size=size, row_groups=[g], columns=names, use_threads=False)
+        while True:
+            try:
+                batch = next(batches, None)
+            except (OSError, ValueError) as exc:
+                raise ResultsError(f"cannot read telemetry file {path}: {exc}") from exc
+            if batch is None:
+                break
+            yield {n: _values(batch.column(n)) for n in names}
 
 
 @dataclass(frozen=True)

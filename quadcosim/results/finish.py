@@ -3,6 +3,7 @@ figures and the report."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 from quadcosim.results import draw as draw_module
 from quadcosim.results import layout
 from quadcosim.results.load import Run, load_run
+from quadcosim.results.logs_worker import LogWorker
 from quadcosim.results.telemetry import merge_leftovers, merge_run
 
 log = logging.getLogger(__name__)
@@ -18,18 +20,21 @@ log = logging.getLogger(__name__)
 DRAW_TIMEOUT = 600.0
 
 
-def write_logs(run: Run) -> list[Path]:
+def write_logs(run: Run, tlogs: bool = True, ulogs: bool = True) -> list[Path]:
     """Per vehicle, the ground-station tlog (``mavlink/<sysid>_<name>.gcs.tlog``) and the PX4 ULog
-    (``ulog/<sysid>_<name>.ulg``); returns the files written."""
+    (``ulog/<sysid>_<name>.ulg``), or only one kind; returns the files written."""
     from quadcosim.results.gcs_tlog import write_gcs_tlog
     from quadcosim.results.ulog import write_ulog
 
     written = []
     for v in run.vehicles:
         v = v.fresh()  # one vehicle's columns at a time, freed before the next
-        written.append(write_gcs_tlog(layout.gcs_tlog_path(run.folder, v.sysid, v.name), v, run.scenario))
-        written.append(write_ulog(layout.ulog_path(run.folder, v.sysid, v.name), v, run.scenario))
+        if tlogs:
+            written.append(write_gcs_tlog(layout.gcs_tlog_path(run.folder, v.sysid, v.name), v, run.scenario))
+        if ulogs:
+            written.append(write_ulog(layout.ulog_path(run.folder, v.sysid, v.name), v, run.scenario))
         del v
+        release_memory()
     return written
 
 
@@ -45,41 +50,136 @@ def finish_run(folder: str | Path, vehicles: Sequence[tuple[int, str]] | None = 
 
     The animation is drawn by a child process (:func:`quadcosim.results.draw.start`, or the one
     :func:`prestart_drawing` started) while this one writes the logs and the metrics and draws
-    the PNG figures; everything here reads the telemetry block by block or
-    one vehicle at a time, so memory does not grow with the number of vehicles.
+    the PNG figures; the ground-station tlogs are written by another child meanwhile when one was
+    started for the run (:func:`prestart`); everything here reads the telemetry block by block or
+    one vehicle at a time, so memory does not grow with the number of vehicles; and in blocks
+    of a bounded number of rows, so it does not grow with the flight's length either
+    (:func:`bounded_memory` keeps the allocators from holding on to what was freed).
     """
+    folder = Path(folder)
+    with bounded_memory():
+        return _finish_run(folder, vehicles, status, figures)
+
+
+def _finish_run(folder: Path, vehicles: Sequence[tuple[int, str]] | None, status: str, figures: bool) -> Path:
     from quadcosim.results import draw, metrics, report
     from quadcosim.results.metrics_stream import run_metrics
 
-    folder = Path(folder)
-    if vehicles is None:
-        merge_leftovers(folder)
-    else:
-        merge_run(folder, vehicles)
     drawing = _PRESTARTED.pop(folder.resolve(), None)
+    logs = _LOG_WORKERS.pop(folder.resolve(), None)
     if drawing is not None and not figures:
         drawing.cancel()
         drawing = None
     try:
+        if vehicles is None:
+            merge_leftovers(folder)
+        else:
+            merge_run(folder, vehicles)
+        release_memory()
         if figures:
             drawing = drawing or draw.start(folder, only_animation=True)
             drawing.go()
         run = load_run(folder)
-        write_logs(run)
+        if logs is not None:
+            # the tlogs in the child (the larger half), the ULogs and the metrics here meanwhile
+            logs.go([v.sysid for v in run.vehicles], [])
+            write_logs(run, tlogs=False)
+        else:
+            write_logs(run)
         m = run_metrics(run)
         metrics.write_metrics(run, status=status, data=m)
+        release_memory()
         drawn = None
         if drawing is not None:
             figs, _ = draw.draw(run, folder, animation=False)
+        if logs is not None:
+            _, rss = logs.result(timeout=DRAW_TIMEOUT)
+            log.info("tlogs written in a child process (peak RSS %.1f MB)", rss)
+            _CHILD_RSS.setdefault(folder.resolve(), {})["logs"] = float(rss)
+        if drawing is not None:
             _, gif, rss = drawing.result(timeout=DRAW_TIMEOUT)
             log.info("animation drawn in a child process (peak RSS %.1f MB)", rss)
-            _CHILD_RSS[folder.resolve()] = {"draw": float(rss)}
+            _CHILD_RSS.setdefault(folder.resolve(), {})["draw"] = float(rss)
             drawn = (figs, gif)
     except BaseException:
-        if drawing is not None:
-            drawing.cancel()
+        for child in (drawing, logs):
+            if child is not None:
+                child.cancel()
         raise
     return report.write_report(run, status=status, figures=figures, metrics=m, drawn=drawn)
+
+
+#: allocations at least this large [bytes] get pages of their own, returned when freed (see :func:`bound_allocator`)
+MMAP_THRESHOLD = 1 << 20
+_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+_bounded = False
+
+
+def bound_allocator() -> bool:
+    """Keep this process's resident memory from creeping up while it writes results (glibc only;
+    elsewhere nothing happens); True if set.
+
+    The results are written block by block, so each stage holds a few blocks and one row group;
+    but glibc's malloc raises its mmap threshold to the size of every large block freed (up to
+    32 MB), after which blocks of that size are carved from the heap and their pages kept when
+    freed: a row group (23 MB) and the blocks of the merge and the writers then stay resident,
+    and the process grows by one more such heap per stage and thread. A fixed threshold (setting
+    it turns glibc's adjustment off) gives every block of a megabyte or more its own mapping,
+    unmapped when the block is freed; smaller allocations are unchanged. Measured on the spools
+    of a 1500 s three-vehicle flight: the results' peak 30-60 MB lower, no measurable cost in time.
+    """
+    global _bounded
+    if not _bounded and _LIBC is not None:
+        _bounded = bool(_LIBC.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
+    return _bounded
+
+
+def _glibc():
+    """The C library when it is glibc (``mallopt``, ``malloc_trim``), else None."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+        libc.malloc_trim.argtypes = (ctypes.c_size_t,)
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
+_LIBC = _glibc()
+
+
+@contextlib.contextmanager
+def bounded_memory():
+    """While the results are written: glibc's large blocks unmapped when freed
+    (:func:`bound_allocator`), and pyarrow allocating from the system allocator.
+
+    pyarrow's default pool (mimalloc) keeps the pages of what was decoded from each file it
+    read, after the arrays are freed and ``release_unused()``: every telemetry file the writers
+    read left ~10 MB resident at 1500 s of flight (none with the system pool, measured). The
+    previous default pool is restored after; the files written do not depend on the pool.
+    """
+    import pyarrow as pa
+
+    bound_allocator()
+    previous = pa.default_memory_pool()
+    pa.set_memory_pool(pa.system_memory_pool())
+    try:
+        yield
+    finally:
+        pa.set_memory_pool(previous)
+
+
+def release_memory() -> None:
+    """Hand the heap's free pages back to the system between two stages of the results (glibc's
+    ``malloc_trim``; nothing elsewhere): what one stage freed in small pieces is not kept
+    resident while the next runs, so the peak is that of the largest stage, not their sum."""
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
 
 
 #: peak resident memory [MB] of the helper processes of a run's results, by run folder
@@ -102,3 +202,30 @@ def prestart_drawing(folder: str | Path) -> None:
     folder = Path(folder).resolve()
     if folder not in _PRESTARTED:
         _PRESTARTED[folder] = draw_module.start(folder, only_animation=True, wait=True)
+
+
+#: log-writing processes started while a run flies, by run folder (see :func:`prestart`)
+_LOG_WORKERS: dict[Path, LogWorker] = {}
+
+
+def prestart(folder: str | Path, figures: bool = True) -> None:
+    """Start, while the run in ``folder`` flies, the helper processes :func:`finish_run` will
+    use: the one that writes the ground-station tlogs (:mod:`quadcosim.results.logs_worker`) and,
+    with ``figures``, the one that draws the animation (:func:`prestart_drawing`). Their imports
+    then cost nothing after the flight, and the end of the run has both cores. Without them
+    :func:`finish_run` writes everything itself (the same files)."""
+    from quadcosim.results import logs_worker
+
+    key = Path(folder).resolve()
+    if key not in _LOG_WORKERS:
+        _LOG_WORKERS[key] = logs_worker.start(key)
+    if figures:
+        prestart_drawing(key)
+
+
+def cancel_prestarted(folder: str | Path) -> None:
+    """Stop the helper processes started for the run in ``folder`` that :func:`finish_run` did not use."""
+    key = Path(folder).resolve()
+    for child in (_PRESTARTED.pop(key, None), _LOG_WORKERS.pop(key, None)):
+        if child is not None:
+            child.cancel()

@@ -348,9 +348,9 @@ class _Replay:
 def write_gcs_tlog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | None, block_rows: int | None = None) -> Path:
     """Write the tlog a ground station connected to ``vehicle`` would have recorded; return its path.
 
-    The telemetry is read block by block (one Parquet row group, or ``block_rows`` rows, at a
-    time) and the frames written as they are built, so the writer's memory does not grow with
-    the flight.
+    The telemetry is read block by block (at most :data:`~quadcosim.core.telemetry_table.READ_ROWS`
+    rows of one Parquet row group, or ``block_rows`` rows, at a time) and the frames written as
+    they are built, so the writer's memory does not grow with the flight.
 
     Parameters
     ----------
@@ -359,7 +359,7 @@ def write_gcs_tlog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | N
         omega_1..4; uses when present qw..qz, on_ground, omega_applied_1..4, U1 and mode)
     scenario : the run's scenario, for the epoch, the geodetic home, the vehicle's launch point
         and its definition; None: 2024-01-01T00:00:00Z, the default home, the first position, os4
-    block_rows : at most this many rows per block (default one Parquet row group)
+    block_rows : at most this many rows per block (default READ_ROWS rows of a row group)
 
     Raises
     ------

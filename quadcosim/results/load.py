@@ -72,6 +72,16 @@ def _columns(path: Path) -> tuple[Mapping[str, np.ndarray], Mapping[str, tuple[s
         raise ResultsError(f"{path}: no numeric 't' column (simulation time [s])")
     return Columns(path, numeric), Columns(path, text)
 
+def _rows(path: Path, data: Mapping[str, np.ndarray]) -> int:
+    """Row count of a telemetry file: a Parquet file's from its footer (reading ``t`` would read
+    every numeric column of the vehicle, see :class:`Columns`), a CSV's from its columns."""
+    if isinstance(data, Columns):
+        from quadcosim.results.blocks import row_count
+
+        return row_count(path)
+    return len(data["t"])
+
+
 # --------------------------------------------------------------------------------------------
 # loading a run back
 
@@ -206,7 +216,7 @@ def load_run(folder: str | Path) -> Run:
     vehicles = []
     for (sysid, name), p in sorted(found.items()):
         data, text = _columns(p)
-        if len(data["t"]) == 0:
+        if _rows(p, data) == 0:
             log.warning("%s has no rows (the run stopped before this vehicle flew); it is left out", p)
             continue
         role = roles.get(name, "leader" if sysid == 1 else "follower")

@@ -561,7 +561,7 @@ def _modes(v: VehicleRun | None):
 def stream_metrics(run: Run, settings: M.MetricSettings | None = None, block_rows: int | None = None) -> dict[str, object]:
     """Every metric of ``run``, as :func:`quadcosim.results.metrics.compute_metrics` gives them,
     from one pass over the telemetry, block by block (``block_rows``: at most that many rows per
-    block; default one Parquet row group). Needs every vehicle's telemetry as Parquet
+    block; default READ_ROWS rows of a row group). Needs every vehicle's telemetry as Parquet
     (:func:`streamable`)."""
     settings = settings or M.MetricSettings()
     ctx = _Ctx(run, settings, block_rows)

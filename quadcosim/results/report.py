@@ -12,14 +12,17 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from quadcosim.core.schema.scenario import Scenario
-from quadcosim.results import figures as F
 from quadcosim.results import metrics as M
 from quadcosim.results.layout import FIGURES_DIR, REPORT_FILE, REPORT_HTML_FILE
 from quadcosim.results.load import Run
 from quadcosim.results.metrics_stream import run_metrics
 from quadcosim.results.report_blocks import Block, Bullets, Heading, Notice, Paragraph, Picture, Table, _fmt, to_markdown
+
+if TYPE_CHECKING:  # matplotlib only where figures are drawn: a run without figures never imports it
+    from quadcosim.results import figures as F
 
 COMPARISON_DIR = "figures"
 ANGLE_SYMBOL = {"phi": "φ", "theta": "θ"}
@@ -256,6 +259,7 @@ def write_comparison(runs: Sequence[Run], out_dir: str | Path, labels: Sequence[
         raise ValueError(f"a comparison needs at least 2 runs, got {len(runs)}")
     labels = list(labels) if labels is not None else run_labels(runs)
     out_dir = Path(out_dir)
+    from quadcosim.results import figures as F
     from quadcosim.results.view import figure_view
 
     drawn = F.draw_comparison_figures([figure_view(r) for r in runs], labels, out_dir / COMPARISON_DIR)

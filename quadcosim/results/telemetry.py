@@ -8,8 +8,10 @@ mode). :func:`merge_telemetry` joins the two spools on time into ``telemetry/<sy
 (:mod:`quadcosim.core.telemetry_table`: float64 columns, ``mode`` as dictionary strings, the unit
 of every column in the file) and removes them, so no second copy stays behind.
 
-The merge streams: it reads both spools block by block and writes one row group per block,
-so its memory does not grow with the flight. Both sides stamp rows with the same lockstep
+The merge streams: it reads both spools in blocks of :data:`~quadcosim.core.telemetry_table.READ_ROWS`
+rows, merges them block by block and gathers the merged rows into row groups of
+:data:`~quadcosim.core.telemetry_table.ROW_GROUP` rows (:meth:`TableWriter.append`), so it holds
+a few blocks and one row group whatever the flight's length. Both sides stamp rows with the same lockstep
 clock, whose resolution is the MAVLink ``time_usec`` microsecond, so rows are matched on
 ``round(t · 1e6)``: exact on that clock, and immune to the last-bit differences between, e.g.,
 ``k · dt`` and ``time_usec / 1e6``.
@@ -29,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from quadcosim.core import spool
-from quadcosim.core.telemetry_table import ROW_GROUP, TableWriter
+from quadcosim.core.telemetry_table import READ_ROWS, ROW_GROUP, TableWriter  # noqa: F401 (ROW_GROUP: part of this interface)
 from quadcosim.core.units import UNKNOWN, unit_of
 from quadcosim.results.layout import (
     APPLIED_PREFIX, PLANT_PART_SUFFIX, TELEMETRY_DIR, TELEMETRY_SUFFIX, UNITS_FILE, WORK_DIR, ResultsError,
@@ -95,8 +97,8 @@ def merged_columns(plant_columns: Sequence[str], control_columns: Sequence[str] 
 class _Stream:
     """One side's rows, block by block, with times kept strictly increasing (the rest dropped)."""
 
-    def __init__(self, sp: spool.Spool) -> None:
-        self._blocks = sp.blocks(ROW_GROUP)
+    def __init__(self, sp: spool.Spool, rows: int = READ_ROWS) -> None:
+        self._blocks = sp.blocks(rows)
         self._last = np.iinfo(np.int64).min
         self.bad = self.duplicates = 0
 
@@ -105,29 +107,36 @@ class _Stream:
         for block in self._blocks:
             t = block[:, 0]
             finite = np.isfinite(t)
-            self.bad += int(np.count_nonzero(~finite))
-            block = block[finite]
+            bad = len(t) - int(np.count_nonzero(finite))
+            if bad:  # copies only when rows go
+                self.bad += bad
+                block = block[finite]
             keys = time_key(block[:, 0])
             # keep a row only if its time is after every earlier row's
             running = np.maximum.accumulate(np.concatenate(([self._last], keys)))[:-1]
             keep = keys > running
-            self.duplicates += int(np.count_nonzero(~keep))
-            if not keep.any():
+            kept = int(np.count_nonzero(keep))
+            self.duplicates += len(keep) - kept
+            if not kept:
                 continue
-            block, keys = block[keep], keys[keep]
+            if kept < len(keep):
+                block, keys = block[keep], keys[keep]
             self._last = int(keys[-1])
             return block, keys
         return None
 
 
-def _merged_blocks(plant: spool.Spool, control: spool.Spool | None, counts: dict[str, int]) -> Iterator[np.ndarray]:
-    """Merged rows, one block per plant block (see :func:`merge_telemetry`)."""
+def _merged_blocks(plant: spool.Spool, control: spool.Spool | None, counts: dict[str, int],
+                   rows: int = READ_ROWS) -> Iterator[np.ndarray]:  # fmt: skip
+    """Merged rows, one block per block of ``rows`` plant rows (see :func:`merge_telemetry`); the
+    control rows held are those up to the plant block's last time (on the shared clock, about
+    a block of them)."""
     p_cols = plant.columns[1:]
     out_idx = [i + 1 for i, c in enumerate(p_cols) if not c.startswith("omega_cmd_")]
     app_idx = [i + 1 for i, c in enumerate(p_cols) if c.startswith("omega_cmd_")]
     n_control = control.width - 1 if control is not None else 0
-    ps = _Stream(plant)
-    cs = _Stream(control) if control is not None else None
+    ps = _Stream(plant, rows)
+    cs = _Stream(control, rows) if control is not None else None
     c_rows = np.empty((0, control.width if control is not None else 1))
     c_keys = np.empty(0, dtype=np.int64)
     c_done = cs is None
@@ -172,7 +181,7 @@ def _merged_blocks(plant: spool.Spool, control: spool.Spool | None, counts: dict
 
 
 def merge_telemetry(plant_spool: str | Path, control_spool: str | Path | None, out: str | Path,
-                    metadata: dict[str, str] | None = None) -> MergeStats:  # fmt: skip
+                    metadata: dict[str, str] | None = None, block_rows: int = READ_ROWS) -> MergeStats:  # fmt: skip
     """Join a vehicle's plant and control spools on time into its Parquet telemetry file.
 
     Parameters
@@ -187,6 +196,9 @@ def merge_telemetry(plant_spool: str | Path, control_spool: str | Path | None, o
         The ``.parquet`` file written (see :func:`merged_columns` for its columns).
     metadata : dict, optional
         Added to the file's metadata (e.g. ``{"vehicle": "leader"}``).
+    block_rows : int
+        Rows read and merged at a time (the file is the same for any value: its row groups
+        are always :data:`~quadcosim.core.telemetry_table.ROW_GROUP` rows).
 
     Returns
     -------
@@ -212,8 +224,8 @@ def merge_telemetry(plant_spool: str | Path, control_spool: str | Path | None, o
         labels = {n_outputs + k: v for k, v in control.labels.items()}
     counts = dict.fromkeys(("rows", "unmatched_plant", "unmatched_control", "bad_rows", "duplicates"), 0)
     with TableWriter(out, columns, labels, metadata) as writer:
-        for block in _merged_blocks(plant, control, counts):
-            writer.write(block)
+        for block in _merged_blocks(plant, control, counts, block_rows):
+            writer.append(block)
     stats = MergeStats(**counts)
     for path in (plant_spool, control_spool):
         if path is not None:

@@ -1240,8 +1240,8 @@ def write_ulog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | None,
 
     ``scenario`` gives the home of the NED frame (the default home without one), the vehicle
     definition, the UTC date of simulation time 0 and the parameters; see the module docstring
-    for the topics, rates and clock. The telemetry is read block by block (one Parquet row
-    group, or ``block_rows`` rows, at a time) after one pass over its time column, so the
+    for the topics, rates and clock. The telemetry is read block by block (READ_ROWS rows of a
+    Parquet row group, or ``block_rows`` rows, at a time) after one pass over its time column, so the
     writer's memory does not grow with the flight.
 
     Raises

@@ -40,7 +40,8 @@ def _vehicle_view(v: VehicleRun, buckets: int, block_rows: int | None) -> Vehicl
     size = max(1, math.ceil(n / buckets))
     parts: dict[str, list[np.ndarray]] = {c: [] for c in numeric + text}
     last_mode = None
-    for b in iter_blocks(path, numeric + text, block_rows):
+    # what is kept depends on where blocks start: whole row groups, as the view has always been cut
+    for b in iter_blocks(path, numeric + text, block_rows, groups=True):
         rows = len(b["t"])
         if not rows:
             continue
