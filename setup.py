@@ -72,6 +72,7 @@ setup(
         _ext("quadcosim.gateway._gateway", "gateway_module.c", "hil_codec.c"),
         _ext("quadcosim.controller.laws._cascade", "cascade_module.c", "cascade.c"),
         _ext("quadcosim.controller.autopilot._team", "team_module.c", "hil_codec.c"),
+        _ext("quadcosim.controller.groundstation._gcs", "gcs_module.c", "hil_codec.c"),
     ],
     cmdclass={"build_ext": BuildWithMavlink},
 )

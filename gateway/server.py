@@ -633,8 +633,13 @@ class _Server:
             link.sim.last_command_wall = anchor
             self._send(link, link.sim.sensor_frames())
         k = 0
+        links = self.links
+        # the compiled vehicles' Cores: their per-step fields read directly (no Python descriptor
+        # per link and step, see _NativeLink)
+        cores = [link.sim._core for link in links] if self.fleet is not None else None
+        hold_time = cfg.hold_time
         while not self.stop.is_set():
-            if all(link.done for link in self.links):
+            if all(c.done for c in cores) if cores is not None else all(link.done for link in links):
                 return
             now = time.monotonic()
             if ctl.version != version:
@@ -655,7 +660,8 @@ class _Server:
                 if link is not None and link.client is not None:
                     self._read(link, time.monotonic())
             now = time.monotonic()
-            self._drop_silent(now)
+            if self._holding:
+                self._drop_silent(now)
             if paused or ctl.version != version or now < deadline:
                 continue
             # The step is due: the answers that came since the last one (they woke nobody),
@@ -669,8 +675,8 @@ class _Server:
             if self.fleet is not None:
                 for item in self.fleet.read_all(now):
                     self._serve_slow(item, now)
-                for link in self.links:
-                    if not link.done and now - link.sim.last_command_wall > cfg.hold_time:
+                for link, core in zip(links, cores):
+                    if not core.done and now - core.last_command_wall > hold_time:
                         link.sim.cut_motors()
                 for item in self.fleet.step_all(now):
                     self._serve_slow(item, now)

@@ -169,10 +169,11 @@ class GroundLinkHook:
         if now >= self._next_look:
             self._look(now)
         link = self.links[i]
-        if self._readable[i] or now >= self._next_timers[i]:
+        readable = self._readable[i]
+        if readable or now >= self._next_timers[i]:
             self._readable[i] = False
             self._next_timers[i] = now + GROUND_TIMER_PERIOD
-            link.poll()
+            link.poll(read=readable)  # the timers alone when the last look found no datagram
             self._next_due[i] = link.next_due
         if now + GROUND_PUBLISH_EARLY < self._next_due[i]:
             return
@@ -197,20 +198,23 @@ class GroundLinkHook:
 
         team = self.team
         position, velocity, euler, rates = np.array(s[1:4]), np.array(s[4:7]), np.array(s[7:10]), np.array(s[10:13])
-        omega = np.array(v[7:11])
+        o1, o2, o3, o4 = float(v[7]), float(v[8]), float(v[9]), float(v[10])
         if team is not None:
             fields = team.snapshot_fields(i)
             if not fields["armed"]:
-                omega = np.zeros(4)
+                o1 = o2 = o3 = o4 = 0.0
         else:
             on_ground = mode == "takeoff" and s[3] > -0.05
             fields = dict(armed=armed, main_mode=int(MainMode.AUTO), sub_mode=int(AutoSubMode.MISSION),
                           landed_state=int(LandedState.ON_GROUND if on_ground else LandedState.IN_AIR),
                           home_ned=self.starts[i], home_yaw=self.yaws[i])  # fmt: skip
+        omega = np.array((o1, o2, o3, o4))
+        # Σ Ω² in numpy's order for four values (((Ω1² + Ω2²) + Ω3²) + Ω4²), without an array op
+        squares = o1 * o1 + o2 * o2 + o3 * o3 + o4 * o4
         return VehicleSnapshot(
             sysid=i + 1, t_sim=s[0], position=position, velocity=velocity, euler=euler,
             quaternion=euler_to_quaternion(*euler), rates=rates, t_wall=time.monotonic(), home=self.home,
-            rotor_speeds=omega, throttle=min(1.0, float(np.sum(omega**2)) / (4.0 * self.wmax[i] ** 2)), **fields,
+            rotor_speeds=omega, throttle=min(1.0, squares / (4.0 * self.wmax[i] ** 2)), **fields,
         )  # fmt: skip
 
     def close(self) -> None:

@@ -68,6 +68,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadcosim.core import ports
+from quadcosim.core.link.fast import load_native
 
 from quadcosim.controller.groundstation import commands as cmd
 from quadcosim.controller.groundstation import mission as mission_mod
@@ -125,6 +126,25 @@ CAPABILITIES = (
 )
 
 Address = tuple[str, int]
+
+#: the compiled framing of the links' messages (``_gcs``, C on the generated MAVLink headers), or
+#: None: ``QUADCOSIM_NATIVE=0`` (or a checkout without ``pip install -e .``) frames with
+#: pymavlink's own ``msg.pack``, the reference (see :func:`pack_message`)
+_native_gcs = load_native("quadcosim.controller.groundstation._gcs", "ground-station framing")
+
+
+def pack_message(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bytes:
+    """``msg.pack(mav)``: the frame of ``msg`` with ``mav``'s sequence number and ids, the
+    same bytes whichever path framed it.
+
+    Unsigned links are framed by the compiled ``_gcs.pack``; it leaves to pymavlink (its bytes,
+    or its error) anything struct would not take as it is, and signed links always go to
+    pymavlink (the signature, its timestamp and link id are pymavlink's state)."""
+    if _native_gcs is not None and not mav.signing.sign_outgoing:
+        buf = _native_gcs.pack(msg, mav.seq, mav.srcSystem, mav.srcComponent)
+        if buf is not None:
+            return buf
+    return msg.pack(mav)
 
 
 @dataclass
@@ -300,7 +320,7 @@ class GroundLink:
     def _send(self, ch: _Channel, msg: mavlink.MAVLink_message, addr: Address | None = None,
               dests: list[Address] | None = None) -> None:
         """``msg`` on channel ``ch`` to ``addr``, else to ``dests`` (default: the channel's destinations now)."""
-        buf = msg.pack(ch.tx)
+        buf = pack_message(msg, ch.tx)
         ch.tx.seq = (ch.tx.seq + 1) % 256
         if addr is not None:
             dests = [addr]
@@ -363,16 +383,18 @@ class GroundLink:
         self.statustext(reason, mavlink.MAV_SEVERITY_WARNING)
 
     # --- receiving --------------------------------------------------------------------------
-    def poll(self) -> int:
-        """Read the waiting datagrams on both links and answer them; never blocks.
+    def poll(self, read: bool = True) -> int:
+        """Read the waiting datagrams on both links and answer them, then run the link's timers;
+        never blocks.
 
         At most :data:`POLL_DATAGRAMS` datagrams and :data:`POLL_BYTES` bytes per channel are
         handled, the excess dropped and counted (see :data:`FLOOD_DRAIN`). Returns the number of
         messages handled. Garbage is counted in ``stats["garbage"]`` and dropped; a failing
-        handler is logged and counted, never raised.
+        handler is logged and counted, never raised. ``read=False`` runs the timers only (a
+        caller that polled the sockets itself and found nothing waiting: no system call here).
         """
         handled = 0
-        for index, ch in enumerate(self.channels):
+        for index, ch in enumerate(self.channels if read else ()):
             datagrams, size = 0, 0
             while True:
                 if datagrams >= POLL_DATAGRAMS or size >= POLL_BYTES:

@@ -249,19 +249,39 @@ class ChangeWatch:
     def __init__(self, table: ParamTable) -> None:
         self.table = table
         self._last: dict[str, bytes] = {}
+        #: the value each row's getter gave at the last call, by name (see changed)
+        self._values: dict[str, object] = {}
 
     @staticmethod
     def _wire(row: Parameter) -> bytes:
-        value = row.get()
+        return ChangeWatch._pack(row, row.get())
+
+    @staticmethod
+    def _pack(row: Parameter, value) -> bytes:  # noqa: ANN001
         return struct.pack("<i", int(value)) if row.kind is ParamKind.INT else struct.pack("<f", float(value))
 
     def changed(self) -> list[str]:
-        """Names of the rows changed since the last call, in index order."""
+        """Names of the rows changed since the last call, in index order.
+
+        A getter that gives an int, bool or float equal to the one it gave last time (a float of
+        the same sign: -0.0 and 0.0 differ on the wire) has the same bytes on the wire: only the
+        others are packed and compared (the scan runs every PARAM_SCAN_PERIOD on every link)."""
         out = []
-        for name in self.table.names():
-            wire = self._wire(self.table.get(name))
-            last = self._last.get(name)
+        last_wire, last_values = self._last, self._values
+        for name, row in self.table._rows.items():
+            value = row.get()
+            prev = last_values.get(name, _UNSEEN)
+            kind = type(value)
+            if type(prev) is kind and prev == value and (kind is int or kind is bool or (
+                    kind is float and math.copysign(1.0, prev) == math.copysign(1.0, value))):  # fmt: skip
+                continue
+            wire = self._pack(row, value)
+            last_values[name] = value
+            last = last_wire.get(name)
             if last is not None and last != wire:
                 out.append(name)
-            self._last[name] = wire
+            last_wire[name] = wire
         return out
+
+
+_UNSEEN = object()

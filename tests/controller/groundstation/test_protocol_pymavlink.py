@@ -209,14 +209,32 @@ def _upload(gcs, items: list[tuple], mission_type: int = mavlink.MAV_MISSION_TYP
         gcs.mav.mission_item_int_send(1, 1, msg.seq, frame, cmd, 0, 1, p1, p2, 0, NAN, x, y, z, mission_type)
 
 
+#: a download's request unanswered for this long [s wall] is sent again, at most REQUEST_TRIES times
+REQUEST_TIMEOUT = 1.0
+REQUEST_TRIES = 5
+
+
+def _request(gcs, send, kind: str, condition):
+    """``send()`` a request and wait for its answer, sending it again when none comes within
+    REQUEST_TIMEOUT, as ground stations do in the mission protocol: an answer can be lost (UDP:
+    on a loaded machine the test's socket buffer overflows with telemetry while the test is
+    descheduled). A repeated answer that comes late is skipped by the next wait's condition."""
+    for _ in range(REQUEST_TRIES):
+        send()
+        msg = wait_for(gcs, kind, REQUEST_TIMEOUT, condition)
+        if msg is not None:
+            return msg
+    return None
+
+
 def _download(gcs, mission_type: int) -> list:
-    gcs.mav.mission_request_list_send(1, 1, mission_type)
-    count = wait_for(gcs, "MISSION_COUNT", condition=lambda m: m.mission_type == mission_type)
+    count = _request(gcs, lambda: gcs.mav.mission_request_list_send(1, 1, mission_type), "MISSION_COUNT",
+                     lambda m: m.mission_type == mission_type)  # fmt: skip
     assert count is not None, f"no MISSION_COUNT for mission type {mission_type}"
     got = []
     for seq in range(count.count):
-        gcs.mav.mission_request_int_send(1, 1, seq, mission_type)
-        item = wait_for(gcs, "MISSION_ITEM_INT", condition=lambda m, s=seq: m.seq == s)
+        item = _request(gcs, lambda s=seq: gcs.mav.mission_request_int_send(1, 1, s, mission_type), "MISSION_ITEM_INT",
+                        lambda m, s=seq: m.seq == s)  # fmt: skip
         assert item is not None and item.mission_type == mission_type
         got.append(item)
     gcs.mav.mission_ack_send(1, 1, mavlink.MAV_MISSION_ACCEPTED, mission_type)
@@ -528,14 +546,18 @@ def test_geofence_and_rally_points_stored_and_returned(vehicle, gcs):
     assert _upload(gcs, fence[:3], fence_type) == mavlink.MAV_MISSION_INVALID  # 3 of a 4-vertex polygon
     assert len(link.mission.stored[fence_type]) == 5 and len(link.mission.stored[rally_type]) == 1
     # clear one type, then all
-    gcs.mav.mission_clear_all_send(1, 1, rally_type)
-    assert wait_for(gcs, "MISSION_ACK", condition=lambda m: m.mission_type == rally_type).type == 0
+    # (each request below may be sent again if its answer is lost, see _request: all are idempotent)
+    ack = _request(gcs, lambda: gcs.mav.mission_clear_all_send(1, 1, rally_type), "MISSION_ACK",
+                   lambda m: m.mission_type == rally_type)  # fmt: skip
+    assert ack.type == 0
     assert len(_download(gcs, rally_type)) == 0 and len(_download(gcs, fence_type)) == 5
-    gcs.mav.mission_clear_all_send(1, 1, mavlink.MAV_MISSION_TYPE_ALL)
-    assert wait_for(gcs, "MISSION_ACK", condition=lambda m: m.mission_type == mavlink.MAV_MISSION_TYPE_ALL).type == 0
+    every = mavlink.MAV_MISSION_TYPE_ALL
+    ack = _request(gcs, lambda: gcs.mav.mission_clear_all_send(1, 1, every), "MISSION_ACK", lambda m: m.mission_type == every)
+    assert ack.type == 0
     assert len(_download(gcs, fence_type)) == 0
-    gcs.mav.mission_count_send(1, 1, 1, 7)  # no such mission type
-    assert wait_for(gcs, "MISSION_ACK", condition=lambda m: m.mission_type == 7).type == mavlink.MAV_MISSION_UNSUPPORTED
+    ack = _request(gcs, lambda: gcs.mav.mission_count_send(1, 1, 1, 7), "MISSION_ACK",  # no such mission type
+                   lambda m: m.mission_type == 7)  # fmt: skip
+    assert ack.type == mavlink.MAV_MISSION_UNSUPPORTED
 
 
 def test_reposition_flies_the_leader_to_a_global_position(vehicle, gcs):

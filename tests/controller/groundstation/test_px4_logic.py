@@ -5,9 +5,12 @@ home on arming, landing sequence, parameter changes; the mode logic on the point
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_double import KinematicVehicle
@@ -319,3 +322,44 @@ def test_landing_speed_profile():
     s = FlightSettings(z_vel_max_dn=1.5, land_speed=0.7, land_alt1=10.0, land_alt2=5.0)
     assert s.landing_speed(20.0) == 1.5 and s.landing_speed(3.0) == 0.7
     assert s.landing_speed(7.5) == pytest.approx(1.1)
+
+
+class _ScanAll:
+    """The reference of ChangeWatch.changed: every row's wire bytes packed and compared each scan."""
+
+    def __init__(self, table) -> None:
+        self.table, self.last = table, {}
+
+    def changed(self) -> list[str]:
+        out = []
+        for name in self.table.names():
+            wire = params.ChangeWatch._wire(self.table.get(name))
+            if self.last.get(name) is not None and self.last[name] != wire:
+                out.append(name)
+            self.last[name] = wire
+        return out
+
+
+_WATCHED = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, -0.0, 1.0, 1.0 + 2**-30]),
+                     st.integers(-(2**31), 2**31 - 1), st.booleans())  # fmt: skip
+
+
+@settings(max_examples=300, deadline=None)
+@given(values=st.lists(st.tuples(_WATCHED, _WATCHED), min_size=1, max_size=12))
+def test_change_watch_reports_what_a_scan_of_every_row_reports(values):
+    """The watch skips packing a row whose getter gave an equal value of the same type (same
+    sign for floats): it reports exactly what packing every row every time reports, errors too."""
+    box = {"f": values[0][0], "i": values[0][1]}
+    table = params.ParamTable()
+    table.register(params.Parameter("A_FLOAT", lambda: box["f"]))
+    table.register(params.Parameter("B_INT", lambda: box["i"], kind=params.ParamKind.INT))
+    watch, ref = params.ChangeWatch(table), _ScanAll(table)
+    for f, i in values:
+        box["f"], box["i"] = f, i
+        outcomes = []
+        for w in (watch, ref):
+            try:
+                outcomes.append(w.changed())
+            except (ValueError, OverflowError, struct.error) as exc:
+                outcomes.append(type(exc))
+        assert outcomes[0] == outcomes[1]
