@@ -1,38 +1,11 @@
-# Frozen copy of quadcosim/results/gcs_tlog.py as it was before it wrote block by block (the whole-array
-# writer): the reference tests/results/test_streaming.py checks the block-wise writer against, byte
-# for byte. Not part of the package.
-"""The tlog a ground station connected to a vehicle would have recorded, replayed from its telemetry.
-
-Every run gets one per vehicle, lockstep runs included (where no ground link is open): the
-vehicle's telemetry is replayed on simulation time through the ground-station link's own
-message builders (:mod:`quadcosim.controller.groundstation.telemetry_streams`), at the stream
-rates PX4 uses on a ground-station link, and each frame is written as QGroundControl and
-MAVProxy write tlogs: an 8-byte big-endian time stamp [µs since 1970-01-01 UTC] and the frame.
-
-Stamps are ``scenario.epoch`` (default 2024-01-01T00:00:00Z, the same as the HIL link's
-tlog) plus the simulation time of the telemetry row a message was built from, so two writes of
-one run give identical bytes. Frames are MAVLink 2, from system ``vehicle.sysid``, component 1
-(``MAV_COMP_ID_AUTOPILOT1``), numbered in sequence.
-
-A stream due at time t is built from the first telemetry row at or after t, as the live link
-builds it from the first control step after it is due; the writer visits only those rows
-(a few tens per simulated second), never every row.
-
-What the replay decides, since the telemetry does not log it:
-
-- PX4 mode, from the planner's ``mode`` column (:data:`PX4_MODE_OF`); rows the controller did
-  not answer (mode empty, controls NaN) keep the last mode;
-- armed: disarmed only on the ground with the rotors stopped (every rotor speed and every
-  applied rotor command below :data:`ROTOR_STOPPED`), armed otherwise;
-- battery: the link's own energy model (:mod:`quadcosim.controller.groundstation.battery`)
-  driven by the plant's rotor speeds; advanced at each message that reports it (SYS_STATUS,
-  BATTERY_STATUS) with the mean of Σ Ω³ over the rows since its last update, so it draws the
-  charge it would draw advanced every row (to the model's slow change of voltage with charge).
-"""
+# The whole-array writer of quadcosim/results/gcs_tlog.py as it was before it wrote block by block: the
+# reference tests/results/test_streaming.py checks the block-wise writer against, byte for byte.
+# Definitions the block-wise writer kept unchanged are imported from it; what is here differs.
+# Not part of the package.
+"""The whole-array reference of :mod:`quadcosim.results.gcs_tlog` (its docstring describes the file)."""
 
 from __future__ import annotations
 
-import logging
 import math
 from bisect import bisect_left
 from collections.abc import Mapping
@@ -41,77 +14,25 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadcosim.controller.autopilot.cascades import nominal_params
 from quadcosim.controller.groundstation import telemetry_streams as streams
 from quadcosim.controller.groundstation.battery import Battery
 from quadcosim.controller.groundstation.geodesy import DEFAULT_ORIGIN
-from quadcosim.controller.groundstation.px4_modes import AutoSubMode, MainMode
-from quadcosim.controller.groundstation.vehicle_api import LandedState, VehicleSnapshot, euler_to_quaternion
-from quadcosim.core.schema.scenario import DEFAULT_EPOCH, Scenario
+from quadcosim.controller.groundstation.vehicle_api import LandedState, euler_to_quaternion
+from quadcosim.core.schema.scenario import Scenario
 from quadcosim.results.load import VehicleRun
-
-log = logging.getLogger(__name__)
-
-__all__ = ["PX4_MODE_OF", "PX4_NORMAL_RATES", "ROTOR_STOPPED", "gcs_intervals", "write_gcs_tlog"]
-
-#: Stream rates [Hz] of PX4's ``normal`` MAVLink mode, the mode of a ground-station link:
-#: PX4-Autopilot src/modules/mavlink/mavlink_main.cpp, table ``streams_mode_normal`` (commit
-#: 002d0ab4fd6a), and HEARTBEAT at 1 Hz from ``Mavlink::task_main`` ("HEARTBEAT is constant
-#: rate stream"). Only the streams this vehicle has a builder for; in PX4's order (HEARTBEAT,
-#: then the table's alphabetical order), which is the order messages due together are sent in.
-#: Older PX4 releases sent GPS_RAW_INT at 1 Hz; the table now has 5 Hz.
-PX4_NORMAL_RATES: Mapping[int, float] = {
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    mavlink.MAVLINK_MSG_ID_ALTITUDE: 1.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 15.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
-    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
-}
-
-_MISSION = (int(MainMode.AUTO), int(AutoSubMode.MISSION))
-
-#: PX4 (main, sub) mode of each planner mode (``controller.autopilot.control_log.MODES``).
-#:
-#: - ``takeoff`` (a ground start's climb to the formation altitude): AUTO.TAKEOFF, PX4's climb
-#:   to a take-off altitude above home and hold there.
-#: - the formation modes: AUTO.MISSION. The vehicle flies the scenario's path on its own, and
-#:   that is what the live link reports for them (``fleet.TeamCommander.snapshot_fields``, the
-#:   path preloaded as the leader's mission), so a replayed tlog shows what a ground station
-#:   saw live. OFFBOARD would tell ground stations a companion computer is streaming
-#:   set-points, which no vehicle of a scenario run has.
-#: - ``commanded`` (a ground station took the leader): AUTO.LOITER, the hold at the commanded
-#:   target where the commanded mode logic goes on every reposition or stop; finer modes a
-#:   ground station may have set (OFFBOARD, RTL …) are not in the telemetry.
-PX4_MODE_OF: Mapping[str, tuple[int, int]] = {
-    "takeoff": (int(MainMode.AUTO), int(AutoSubMode.TAKEOFF)),
-    "formation": _MISSION,
-    "line": _MISSION,
-    "bypass": _MISSION,
-    "resume": _MISSION,
-    "commanded": (int(MainMode.AUTO), int(AutoSubMode.LOITER)),
-}
-#: Mode of a vehicle without a mode column (a moving obstacle's scripted pilot flies its
-#: waypoints: a mission) and of a mode name the table does not know.
-DEFAULT_MODE = _MISSION
-
-#: Below this rotor speed [rad/s] a rotor counts as stopped.
-ROTOR_STOPPED = 1.0
-#: Tolerance [s] between a stream's due time and a row's time (both sums of floats).
-_TIME_EPS = 1e-9
-#: The vehicle definition assumed for the throttle scale without a scenario.
-_DEFAULT_VEHICLE = "os4"
-
-
-def gcs_intervals() -> dict[int, float]:
-    """Interval [s] of each stream of :data:`PX4_NORMAL_RATES`."""
-    return {msg_id: 1.0 / rate for msg_id, rate in PX4_NORMAL_RATES.items()}
+# what the block-wise writer kept unchanged is taken from it; this file keeps what differs
+from quadcosim.results.gcs_tlog import (
+    _CheckedSnapshot,
+    _epoch_usec,
+    _omega_max,
+    _scenario_vehicle,
+    _TIME_EPS,
+    DEFAULT_MODE,
+    gcs_intervals,
+    log,
+    PX4_MODE_OF,
+    ROTOR_STOPPED,
+)
 
 
 def _column(vehicle: VehicleRun, name: str, default: float | None = None) -> np.ndarray:
@@ -181,16 +102,6 @@ def _modes(vehicle: VehicleRun, rows: list[int]) -> list[tuple[int, int]]:
     return [first if m is None else m for m in out]  # before the first answer: the mode the run starts in
 
 
-def _scenario_vehicle(vehicle: VehicleRun, scenario: Scenario | None):
-    if scenario is None:
-        return None
-    everyone = scenario.vehicles
-    i = vehicle.sysid - 1
-    if 0 <= i < len(everyone) and everyone[i].name == vehicle.name:
-        return everyone[i]
-    return next((v for v in everyone if v.name == vehicle.name), None)
-
-
 def _home_ned(vehicle: VehicleRun, spec) -> np.ndarray:
     """The vehicle's home (launch point) in NED [m]: below its scenario position, as the live link has it."""
     if spec is not None and hasattr(spec, "position"):
@@ -198,31 +109,6 @@ def _home_ned(vehicle: VehicleRun, spec) -> np.ndarray:
     if spec is not None and hasattr(spec, "waypoints"):
         return np.array([spec.waypoints[0][0], spec.waypoints[0][1], 0.0])
     return np.array([float(vehicle.data["x"][0]), float(vehicle.data["y"][0]), 0.0])
-
-
-def _omega_max(spec) -> float:
-    """The vehicle's maximum rotor speed [rad/s], the throttle's full scale."""
-    return float(nominal_params(spec.vehicle if spec is not None else _DEFAULT_VEHICLE).omega_max)
-
-
-def _epoch_usec(scenario: Scenario | None) -> int:
-    when = scenario.epoch if scenario is not None else DEFAULT_EPOCH
-    return round(when.timestamp() * 1e6)
-
-
-class _CheckedSnapshot(VehicleSnapshot):
-    """A :class:`VehicleSnapshot` of a telemetry row the writer has already checked.
-
-    ``VehicleSnapshot.__post_init__`` converts and checks each vector field of each instance,
-    which is most of the cost of replaying a message instant; the writer makes the same checks
-    on whole columns at once (float arrays of 3 or 4 components, all finite, ``t >= 0``, the
-    sysid in 1..255) and builds snapshots only of rows that pass, from those arrays.
-    """
-
-    __slots__ = ()
-
-    def __post_init__(self) -> None:
-        pass
 
 
 def _armed(vehicle: VehicleRun, r: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

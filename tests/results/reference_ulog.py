@@ -1,60 +1,14 @@
-# Frozen copy of quadcosim/results/ulog.py as it was before it wrote block by block (the whole-array
-# writer): the reference tests/results/test_streaming.py checks the block-wise writer against, byte
-# for byte. Not part of the package.
-"""PX4 ULog (``.ulg``) file of one vehicle's telemetry, for Flight Review, PlotJuggler and pyulog.
-
-The file follows PX4's ULog specification (``docs.px4.io``, "ULog File Format"): the 16-byte
-header (magic, version 1, start timestamp), the flag-bits message first, then the definitions
-(``F`` formats, ``I`` information, ``P`` parameters) and the data section (``A`` subscriptions,
-``D`` data, ``L`` logged strings, ``S`` sync markers). Everything is little-endian.
-
-Topics carry PX4's uORB topic and field names and types (PX4-Autopilot ``msg/*.msg``), with the
-fields the telemetry can fill (``timestamp`` first). Fields are laid out the way PX4's message
-generator lays out its structs, sorted by element size, largest first, with the padding to the
-struct's 8-byte alignment as a trailing ``_padding0`` field in the format; like PX4's logger, the
-data messages leave that trailing padding out, and there is no padding anywhere else.
-
-Clock: ``timestamp`` is simulation time in microseconds, the autopilot's boot clock (the
-``time_usec`` of the HIL link), so the file lines up with the tlogs. PX4 reads a timestamp of 0
-as "never published" (pyulog's ``list_value_changes`` and Flight Review skip such samples), so a
-sample at t = 0 is stamped 1 µs. Rows whose time does not advance are left out, so every
-topic's timestamps increase strictly.
-
-Rates: PX4's logger logs each topic at most once per interval (``logged_topics.cpp``); here
-
-- every 4 ms (250 Hz; every row of a 250 Hz telemetry): ``sensor_combined``,
-  ``vehicle_attitude``, ``vehicle_angular_velocity`` (PX4's high-rate profile logs them at full rate);
-- every 20 ms (50 Hz): ``vehicle_local_position``, ``vehicle_local_position_setpoint``,
-  ``vehicle_attitude_setpoint``, ``actuator_outputs`` and the ``*_groundtruth`` topics
-  (PX4: 100, 100, 50, 100 ms);
-- every 100 ms: ``vehicle_global_position``, ``vehicle_gps_position`` (PX4: 200, 100 ms);
-- every second: ``battery_status`` (PX4: 200 ms; the model is stepped once per sample, and a
-  battery changes slowly); ``vehicle_status``, and at every change of its arming or navigation
-  state.
-
-Records go in time order, each topic's after the fast topics' of the same row.
-
-A vehicle that flew on its own estimate (``x_est`` … ``psi_est`` columns) logs that estimate in
-``vehicle_local_position``, ``vehicle_attitude`` and ``vehicle_global_position`` and the plant's
-state in the ``*_groundtruth`` topics, as PX4 does in simulation; otherwise the autopilot flew
-on the ground truth and those three topics hold it.
-
-Values are the telemetry's, with no sensor noise added (the telemetry holds the plant's state):
-``sensor_combined`` is the plant's body rates and specific force, ``vehicle_gps_position`` the
-true position. ``actuator_outputs.output[0..3]`` are the controller's rotor-speed commands in
-rad/s (PX4's "natural output units"; the project's rotor order, ``noutputs`` = 4). There is no
-battery column: ``battery_status`` is the ground-station link's battery model
-(:mod:`quadcosim.controller.groundstation.battery`, the one behind its ``BATTERY_STATUS``)
-drained by the plant's rotor speeds, averaged over each logging interval.
-"""
+# The whole-array writer of quadcosim/results/ulog.py as it was before it wrote block by block: the
+# reference tests/results/test_streaming.py checks the block-wise writer against, byte for byte.
+# Definitions the block-wise writer kept unchanged are imported from it; what is here differs.
+# Not part of the package.
+"""The whole-array reference of :mod:`quadcosim.results.ulog` (its docstring describes the file)."""
 
 from __future__ import annotations
 
 import functools
-import logging
-import struct
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,217 +18,62 @@ from quadcosim.controller.autopilot.control_log import ESTIMATE_COLUMNS
 from quadcosim.core import geo
 from quadcosim.core.schema.scenario import Scenario
 from quadcosim.results.load import VehicleRun
+# what the block-wise writer kept unchanged is taken from it; this file keeps what differs
+from quadcosim.results.ulog import (
+    _euler_quaternion,
+    _rotate,
+    _State,
+    _version,
+    ACTUATOR_OUTPUTS,
+    BATTERY_STATUS,
+    BATTERY_THRESHOLDS,
+    FAST_INTERVAL_US,
+    file_header,
+    flag_bits,
+    geodetic,
+    HIL_STATE_ON,
+    info,
+    log,
+    logged_string,
+    MAV_TYPE_QUADROTOR,
+    NAV_STATES,
+    NAVIGATION_STATE_AUTO_MISSION,
+    parameter,
+    ROTORS_STOPPED,
+    SENSOR_COMBINED,
+    STATUS_INTERVAL_US,
+    subscription,
+    sync,
+    SYNC_INTERVAL_US,
+    TopicLayout,
+    Values,
+    VEHICLE_ANGULAR_VELOCITY,
+    VEHICLE_ATTITUDE,
+    VEHICLE_ATTITUDE_SETPOINT,
+    VEHICLE_GLOBAL_POSITION,
+    VEHICLE_GPS_POSITION,
+    VEHICLE_LOCAL_POSITION,
+    VEHICLE_LOCAL_POSITION_SETPOINT,
+    VEHICLE_STATUS,
+    VEHICLE_TYPE_ROTARY_WING,
+)
 
-log = logging.getLogger(__name__)
 
 # --------------------------------------------------------------------------------------------
 # the ULog encoding
 
-#: file magic ("ULog" 0x01 0x12 0x35) and format version
-MAGIC = b"ULog\x01\x12\x35"
-VERSION = 1
-#: payload of a sync message (lets a reader find the next message after corruption)
-SYNC_MAGIC = b"\x2f\x73\x13\x20\x25\x0c\xbb\x12"
-
-#: ULog type → (numpy type, size [bytes])
-_TYPES: dict[str, tuple[str, int]] = {
-    "int8_t": ("i1", 1), "uint8_t": ("u1", 1), "int16_t": ("<i2", 2), "uint16_t": ("<u2", 2),
-    "int32_t": ("<i4", 4), "uint32_t": ("<u4", 4), "int64_t": ("<i8", 8), "uint64_t": ("<u8", 8),
-    "float": ("<f4", 4), "double": ("<f8", 8), "bool": ("?", 1), "char": ("S1", 1),
-}  # fmt: skip
 
 #: ``L`` message levels: PX4 writes the syslog level as an ASCII digit
 LOG_WARNING, LOG_NOTICE, LOG_INFO = ord("4"), ord("5"), ord("6")
-
-#: header of a ``D`` message as numpy fields: message size and type, then the subscription id
-_DATA_HEADER = [("_msg_size", "<u2"), ("_msg_type", "u1"), ("_msg_id", "<u2")]
-
-
-def message(kind: str, payload: bytes) -> bytes:
-    """One ULog message: ``uint16 msg_size``, ``uint8 msg_type``, then the payload."""
-    if len(payload) > 0xFFFF:
-        raise ValueError(f"ULog {kind!r} message of {len(payload)} bytes exceeds 65535")
-    return struct.pack("<HB", len(payload), ord(kind)) + payload
-
-
-def file_header(timestamp_us: int) -> bytes:
-    """The 16-byte file header: magic, version, and the start of logging [µs]."""
-    return MAGIC + bytes([VERSION]) + struct.pack("<Q", timestamp_us)
-
-
-def flag_bits() -> bytes:
-    """``B``: no compatible or incompatible flags (no appended data), no appended offsets."""
-    return message("B", bytes(8) + bytes(8) + struct.pack("<3Q", 0, 0, 0))
-
-
-def _key_value(type_name: str, key: str, value: bytes) -> bytes:
-    k = f"{type_name} {key}".encode()
-    if len(k) > 255:
-        raise ValueError(f"ULog key {key!r} is too long")
-    return bytes([len(k)]) + k + value
-
-
-def _typed(value: str | float) -> tuple[str, bytes]:
-    if isinstance(value, str):
-        raw = value.encode()
-        return f"char[{len(raw)}]", raw
-    if isinstance(value, int):  # bool too
-        return "int32_t", struct.pack("<i", int(value))
-    return "float", struct.pack("<f", float(value))
-
-
-def info(key: str, value: str | float) -> bytes:
-    """``I``: a string (``char[n]``), ``int32_t`` or ``float`` information."""
-    type_name, raw = _typed(value)
-    return message("I", _key_value(type_name, key, raw))
-
-
-def parameter(name: str, value: float) -> bytes:
-    """``P``: a parameter; ULog parameters are ``int32_t`` (a Python int) or ``float``."""
-    if isinstance(value, str):
-        raise TypeError(f"parameter {name}: ULog parameters are int32_t or float, not text")
-    type_name, raw = _typed(value)
-    return message("P", _key_value(type_name, name, raw))
-
-
-def subscription(msg_id: int, topic: str, multi_id: int = 0) -> bytes:
-    """``A``: data messages of ``msg_id`` are instance ``multi_id`` of ``topic``."""
-    return message("A", struct.pack("<BH", multi_id, msg_id) + topic.encode())
-
-
-def logged_string(timestamp_us: int, text: str, level: int = LOG_INFO) -> bytes:
-    """``L``: a logged string at ``timestamp_us``, ``level`` an ASCII syslog digit."""
-    return message("L", struct.pack("<BQ", level, timestamp_us) + text.encode())
-
-
-def sync() -> bytes:
-    """``S``: the sync marker."""
-    return message("S", SYNC_MAGIC)
 
 
 # --------------------------------------------------------------------------------------------
 # topic layouts
 
-#: one field as a msg file declares it: ULog type, name, array length (0: a scalar)
-Field = tuple[str, str, int]
-
-
-@dataclass(frozen=True)
-class TopicLayout:
-    """A topic's fields in PX4's struct order, its ``F`` format and its ``D`` record dtype."""
-
-    name: str
-    fields: tuple[Field, ...]
-    padding: int
-
-    @classmethod
-    def of(cls, name: str, fields: tuple[Field, ...]) -> TopicLayout:
-        # PX4's generator sorts by element size, largest first (a stable sort: declaration order
-        # within a size), so only the struct's tail needs padding to its 8-byte alignment
-        ordered = tuple(sorted(fields, key=lambda f: -_TYPES[f[0]][1]))
-        size = sum(_TYPES[t][1] * max(n, 1) for t, _, n in ordered)
-        return cls(name, ordered, (-size) % 8)
-
-    def format(self) -> bytes:
-        """The ``F`` message: ``name:type field;…``, the trailing padding field included."""
-        parts = [f"{t}[{n}] {f};" if n else f"{t} {f};" for t, f, n in self.fields]
-        if self.padding:
-            parts.append(f"uint8_t[{self.padding}] _padding0;")
-        return message("F", f"{self.name}:{''.join(parts)}".encode())
-
-    def dtype(self) -> np.dtype:
-        """A packed record of one ``D`` message: the message header, then the fields (no padding)."""
-        return np.dtype(_DATA_HEADER + [(f, _TYPES[t][0], (n,)) if n else (f, _TYPES[t][0]) for t, f, n in self.fields])
-
-
-def _fields(spec: str) -> tuple[Field, ...]:
-    """Fields from ``"uint64_t timestamp; float[3] xyz; …"``."""
-    out = []
-    for item in filter(None, (s.strip() for s in spec.split(";"))):
-        type_name, name = item.split()
-        n = 0
-        if "[" in type_name:
-            type_name, n_text = type_name[:-1].split("[")
-            n = int(n_text)
-        if type_name not in _TYPES:
-            raise ValueError(f"unknown ULog type {type_name!r} in {item!r}")
-        out.append((type_name, name, n))
-    return tuple(out)
-
-
-# PX4 msg definitions, the fields the telemetry fills, in msg-file order (TopicLayout sorts them)
-SENSOR_COMBINED = _fields(
-    "uint64_t timestamp; float[3] gyro_rad; uint32_t gyro_integral_dt; int32_t accelerometer_timestamp_relative;"
-    "float[3] accelerometer_m_s2; uint32_t accelerometer_integral_dt; uint8_t accelerometer_clipping;"
-    "uint8_t gyro_clipping; uint8_t accel_calibration_count; uint8_t gyro_calibration_count")
-VEHICLE_ATTITUDE = _fields("uint64_t timestamp; uint64_t timestamp_sample; float[4] q; uint8_t quat_reset_counter")
-VEHICLE_ANGULAR_VELOCITY = _fields(
-    "uint64_t timestamp; uint64_t timestamp_sample; float[3] xyz; float[3] xyz_derivative")
-VEHICLE_LOCAL_POSITION = _fields(
-    "uint64_t timestamp; uint64_t timestamp_sample; bool xy_valid; bool z_valid; bool v_xy_valid; bool v_z_valid;"
-    "float x; float y; float z; float vx; float vy; float vz; float z_deriv; float ax; float ay; float az;"
-    "float heading; bool heading_good_for_control; bool xy_global; bool z_global; uint64_t ref_timestamp;"
-    "double ref_lat; double ref_lon; float ref_alt; float dist_bottom; bool dist_bottom_valid")
-VEHICLE_GLOBAL_POSITION = _fields(
-    "uint64_t timestamp; uint64_t timestamp_sample; double lat; double lon; float alt; bool lat_lon_valid;"
-    "bool alt_valid; float terrain_alt; bool terrain_alt_valid")
-VEHICLE_GPS_POSITION = _fields(
-    "uint64_t timestamp; uint64_t timestamp_sample; double latitude_deg; double longitude_deg;"
-    "double altitude_msl_m; uint8_t fix_type; float vel_m_s; float vel_n_m_s; float vel_e_m_s; float vel_d_m_s;"
-    "float cog_rad; bool vel_ned_valid; int32_t timestamp_time_relative; uint64_t time_utc_usec; float heading")
-VEHICLE_STATUS = _fields(
-    "uint64_t timestamp; uint64_t armed_time; uint64_t takeoff_time; uint8_t arming_state;"
-    "uint64_t nav_state_timestamp; uint8_t nav_state_user_intention; uint8_t nav_state; uint8_t hil_state;"
-    "uint8_t vehicle_type; bool failsafe; uint8_t system_type; uint8_t system_id; uint8_t component_id;"
-    "bool pre_flight_checks_pass")
-ACTUATOR_OUTPUTS = _fields("uint64_t timestamp; uint8_t noutputs; float[16] output")
-BATTERY_STATUS = _fields(
-    "uint64_t timestamp; bool connected; float voltage_v; float voltage_filtered_v; float current_a;"
-    "float current_filtered_a; float current_average_a; float discharged_mah; float remaining;"
-    "float time_remaining_s; float temperature; uint8_t cell_count; uint8_t source; uint16_t capacity; uint8_t id;"
-    "float[14] voltage_cell_v; uint8_t warning")
-VEHICLE_LOCAL_POSITION_SETPOINT = _fields(
-    "uint64_t timestamp; float x; float y; float z; float yaw; float vx; float vy; float vz")
-VEHICLE_ATTITUDE_SETPOINT = _fields(
-    "uint64_t timestamp; float roll_body; float pitch_body; float yaw_body; float[4] q_d; float[3] thrust_body")
 
 #: ``vehicle_status`` constants (PX4 ``msg/VehicleStatus.msg``)
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
-NAVIGATION_STATE_AUTO_MISSION = 3
-NAVIGATION_STATE_AUTO_LOITER = 4
-NAVIGATION_STATE_AUTO_TAKEOFF = 17
-HIL_STATE_ON = 1
-VEHICLE_TYPE_ROTARY_WING = 1
-MAV_TYPE_QUADROTOR = 2
-#: ``battery_status.warning`` levels and PX4's default thresholds on ``remaining``
-#: (``BAT_LOW_THR``, ``BAT_CRIT_THR``, ``BAT_EMERGEN_THR``)
-BATTERY_THRESHOLDS = ((0.15, 1), (0.07, 2), (0.05, 3))
 
-#: Planner mode → PX4 ``nav_state``. The run's vehicles fly the scenario on their own, the way
-#: PX4 flies a mission, and the ground-station link reports them in AUTO.MISSION
-#: (controller/groundstation/fleet.py); formation, line, bypass and resume are the planner's
-#: phases inside that mission, which PX4 has no modes for (the ``L`` messages name them).
-#: The climb of a ground start is PX4's AUTO_TAKEOFF. A commanded leader is the ground
-#: station's: it starts by holding where it is, PX4's AUTO_LOITER (also the state of
-#: PX4's "go to" reposition); which command it flies after that is not in the telemetry.
-#: Any other mode (or a vehicle without a mode column, e.g. a scripted obstacle) is AUTO_MISSION.
-NAV_STATES: Mapping[str, int] = {
-    "takeoff": NAVIGATION_STATE_AUTO_TAKEOFF,
-    "formation": NAVIGATION_STATE_AUTO_MISSION,
-    "line": NAVIGATION_STATE_AUTO_MISSION,
-    "bypass": NAVIGATION_STATE_AUTO_MISSION,
-    "resume": NAVIGATION_STATE_AUTO_MISSION,
-    "commanded": NAVIGATION_STATE_AUTO_LOITER,
-}
-
-#: fastest logging interval [µs]: 250 Hz
-FAST_INTERVAL_US = 4_000
-#: vehicle_status heartbeat [µs] (it is also logged at every change)
-STATUS_INTERVAL_US = 1_000_000
-#: sync marker interval [µs]
-SYNC_INTERVAL_US = 1_000_000
-#: rotors slower than this [rad/s] on the ground count as stopped (disarmed)
-ROTORS_STOPPED = 1.0
 
 # --------------------------------------------------------------------------------------------
 # the flight, as arrays
@@ -290,32 +89,6 @@ def _ffill(a: np.ndarray) -> np.ndarray:
     return a[idx]
 
 
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors ``v`` (N, 3) rotated by unit quaternions ``q`` (N, 4) = (w, x, y, z):
-    v + 2w(u × v) + 2u × (u × v), u the vector part."""
-    w, x, y, z = q.T
-    a, b, c = v.T
-    tx, ty, tz = 2.0 * (y * c - z * b), 2.0 * (z * a - x * c), 2.0 * (x * b - y * a)
-    return np.column_stack([a + w * tx + y * tz - z * ty, b + w * ty + z * tx - x * tz, c + w * tz + x * ty - y * tx])
-
-
-def _euler_quaternion(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """(N, 4) body→NED quaternions (w, x, y, z) of ZYX Euler angles [rad]."""
-    cr, sr = np.cos(phi / 2), np.sin(phi / 2)
-    cp, sp = np.cos(theta / 2), np.sin(theta / 2)
-    cy, sy = np.cos(psi / 2), np.sin(psi / 2)
-    return np.column_stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])  # fmt: skip
-
-
-def geodetic(home: geo.FlatEarth, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, ...]:
-    """NED [m] → (lat [deg], lon [deg], alt [m AMSL]), :meth:`quadcosim.core.geo.FlatEarth.to_geodetic`
-    expression for expression on arrays (the same floats)."""
-    lon = home.lon + np.degrees(y / home.re)
-    lon = np.where((lon >= -180.0) & (lon < 180.0), lon, (lon + 180.0) % 360.0 - 180.0)
-    return home.lat + np.degrees(x / home.rn), lon, home.alt - z
-
-
 def _since(flags: np.ndarray, ts: np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
     """Per row, the timestamp of the last start of a stretch where ``flags`` holds (0 outside
     them); stretches start where ``flags`` turns true, or at ``starts``."""
@@ -324,16 +97,6 @@ def _since(flags: np.ndarray, ts: np.ndarray, starts: np.ndarray | None = None) 
     idx = np.where(starts, np.arange(flags.size), 0)
     np.maximum.accumulate(idx, out=idx)
     return np.where(flags, ts[idx], 0).astype(np.uint64)
-
-
-@dataclass
-class _State:
-    """The state an autopilot flies on: position and velocity NED, attitude, heading."""
-
-    pos: np.ndarray  # (N, 3) [m]
-    vel: np.ndarray  # (N, 3) [m/s]
-    q: np.ndarray  # (N, 4)
-    heading: np.ndarray  # (N,) [rad]
 
 
 class _Flight:
@@ -505,8 +268,6 @@ class _Flight:
 
 # --------------------------------------------------------------------------------------------
 # topic contents: field → values at the selected rows (scalars broadcast; absent fields are 0)
-
-Values = dict[str, object]
 
 
 def _sensor_combined(f: _Flight, rows: np.ndarray) -> Values:
@@ -752,15 +513,6 @@ def _infos(f: _Flight) -> list[bytes]:
     if s is not None:
         items += [("sim_epoch_utc", s.epoch.isoformat()), ("seed", str(s.seed))]
     return [info(k, val) for k, val in items]
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("quadcosim")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def _strings(f: _Flight) -> list[tuple[int, bytes]]:
