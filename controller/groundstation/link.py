@@ -441,7 +441,11 @@ class GroundLink:
             self.stats["garbage"] += 1
         handled = 0
         for msg in msgs:
-            if msg.get_type() == "BAD_DATA":
+            # pymavlink hands on a frame of an id its dialect lacks (MAVLink_unknown, "UNKNOWN_<id>")
+            # without a CRC check, since the check needs the message's CRC extra: random bytes
+            # often "parse" so. Nothing can be verified of such a frame, so it is garbage and
+            # makes no peer.
+            if msg.get_type() == "BAD_DATA" or isinstance(msg, mavlink.MAVLink_unknown):
                 self.stats["garbage"] += 1
                 continue
             self.stats["received"] += 1

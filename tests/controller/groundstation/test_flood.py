@@ -64,3 +64,22 @@ def test_an_oversized_datagram_is_dropped_unparsed(port_offset):
             while link.stats["oversized"] == k and time.monotonic() < deadline:
                 link.poll()
         assert link.stats["oversized"] == 3 and link.stats["datagrams"] == 0 and link.stats["garbage"] == 0
+
+
+def test_a_frame_of_an_unknown_message_id_is_garbage_and_makes_no_peer(port_offset):
+    """pymavlink returns a frame whose id its dialect lacks without checking its CRC; such a frame
+    (here id 60000, a random payload and a random CRC) is counted as garbage, never as received."""
+    veh = KinematicVehicle(1)
+    with GroundLink(1, veh, offset=port_offset) as link:
+        peers = [dict(ch.peers) for ch in link.channels]
+        payload = os.urandom(20)
+        frame = bytes([0xFD, len(payload), 0, 0, 7, 255, 190]) + (60000).to_bytes(3, "little") + payload + os.urandom(2)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(frame, ("127.0.0.1", link.local_ports["gcs"]))
+        deadline = time.monotonic() + 2.0
+        while link.stats["datagrams"] == 0 and time.monotonic() < deadline:
+            link.poll()
+            time.sleep(0.001)
+        assert link.stats["datagrams"] == 1
+        assert link.stats["received"] == 0 and link.stats["garbage"] >= 1
+        assert [dict(ch.peers) for ch in link.channels] == peers
