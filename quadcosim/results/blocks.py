@@ -25,7 +25,7 @@ import numpy as np
 from quadcosim.core.telemetry_table import READ_ROWS
 from quadcosim.results.layout import ResultsError
 
-__all__ = ["Block", "Clock", "iter_blocks", "vehicle_blocks", "clock_of", "row_count", "Window"]
+__all__ = ["Block", "Clock", "iter_blocks", "vehicle_blocks", "clock_of", "Window"]
 
 #: a block: column name → values of consecutive rows
 Block = dict[str, np.ndarray]
@@ -38,11 +38,6 @@ def _file(path: str | Path):
         return pq.ParquetFile(path)
     except (OSError, ValueError) as exc:
         raise ResultsError(f"cannot read telemetry file {path}: {exc}") from exc
-
-
-def row_count(path: str | Path) -> int:
-    """Rows of a Parquet telemetry file (from its footer, nothing else read)."""
-    return int(_file(path).metadata.num_rows)
 
 
 def _numbers(arr) -> np.ndarray:

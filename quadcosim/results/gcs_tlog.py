@@ -368,7 +368,8 @@ def write_gcs_tlog(path: str | Path, vehicle: VehicleRun, scenario: Scenario | N
     ValueError
         The vehicle has no rows, or its sysid is not 1..255.
     """
-    from quadcosim.results.blocks import row_count, vehicle_blocks
+    from quadcosim.results.blocks import vehicle_blocks
+    from quadcosim.results.telemetry import row_count
     from quadcosim.results.load import Columns
 
     path = Path(path)

@@ -17,7 +17,7 @@ import numpy as np
 
 from quadcosim.core.schema.scenario import Scenario, ScenarioError, load_scenario
 from quadcosim.results.layout import SCENARIO_FILE, TELEMETRY_DIR, TELEMETRY_SUFFIX, ResultsError
-from quadcosim.results.telemetry import is_text_type, read_columns, read_telemetry
+from quadcosim.results.telemetry import is_text_type, read_columns, read_telemetry, row_count
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +76,6 @@ def _rows(path: Path, data: Mapping[str, np.ndarray]) -> int:
     """Row count of a telemetry file: a Parquet file's from its footer (reading ``t`` would read
     every numeric column of the vehicle, see :class:`Columns`), a CSV's from its columns."""
     if isinstance(data, Columns):
-        from quadcosim.results.blocks import row_count
-
         return row_count(path)
     return len(data["t"])
 

@@ -83,7 +83,7 @@ def write(folder: str | Path, tlogs: list[int], ulogs: list[int]) -> list[Path]:
     """Write the tlogs and ULogs of the vehicles of the run in ``folder`` with these sysids (each
     vehicle's columns read block by block, one vehicle at a time)."""
     from quadcosim.results import layout
-    from quadcosim.results.finish import bounded_memory, release_memory
+    from quadcosim.results.memory import bounded_memory, release_memory
     from quadcosim.results.gcs_tlog import write_gcs_tlog
     from quadcosim.results.load import load_run
     from quadcosim.results.ulog import write_ulog
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     # imported before the wait: the flight pays for them, not the end of the run
     import pyarrow.parquet  # noqa: F401
 
-    from quadcosim.results import finish, gcs_tlog, load, ulog  # noqa: F401
+    from quadcosim.results import gcs_tlog, load, memory, ulog  # noqa: F401
 
     line = sys.stdin.readline()
     if not line.strip():

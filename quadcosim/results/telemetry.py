@@ -41,7 +41,7 @@ from quadcosim.results.layout import (
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "MergeStats", "merge_telemetry", "merged_columns", "merge_run", "merge_leftovers", "spooled_vehicles", "read_telemetry", "read_columns",
+    "MergeStats", "merge_telemetry", "merged_columns", "merge_run", "merge_leftovers", "spooled_vehicles", "read_telemetry", "read_columns", "row_count",
     "telemetry_columns", "is_text_type", "time_key", "unit_of", "write_units",
 ]  # fmt: skip
 
@@ -333,6 +333,16 @@ def write_units(telemetry_dir: str | Path) -> Path:
 
 # --------------------------------------------------------------------------------------------
 # reading back
+
+
+def row_count(path: str | Path) -> int:
+    """Rows of a Parquet telemetry file (from its footer, nothing else read)."""
+    import pyarrow.parquet as pq
+
+    try:
+        return int(pq.ParquetFile(path).metadata.num_rows)
+    except (OSError, ValueError) as exc:
+        raise ResultsError(f"cannot read telemetry file {path}: {exc}") from exc
 
 
 def read_columns(path: str | Path, columns: Sequence[str]) -> dict[str, np.ndarray | tuple[str, ...]]:

@@ -19,7 +19,8 @@ import math
 
 import numpy as np
 
-from quadcosim.results.blocks import iter_blocks, row_count
+from quadcosim.results.blocks import iter_blocks
+from quadcosim.results.telemetry import row_count
 from quadcosim.results.load import Columns, Run, VehicleRun
 
 __all__ = ["VIEW_BUCKETS", "FIGURE_COLUMNS", "figure_view"]

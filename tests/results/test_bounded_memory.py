@@ -14,7 +14,7 @@ from quadcosim.core import spool, telemetry_table
 from quadcosim.core.telemetry_table import READ_ROWS, TableWriter
 from test_results import MODES, make_run
 
-from quadcosim.results import blocks, finish, layout, telemetry
+from quadcosim.results import blocks, finish, layout, memory, telemetry
 from quadcosim.results.load import Columns, load_run
 
 
@@ -77,7 +77,7 @@ def test_the_merge_reads_and_hands_on_blocks_and_writes_the_same_file(tmp_path, 
     stats = telemetry.merge_telemetry(*_spools(dir_, n), dir_ / "m.parquet", block_rows=block_rows)
     assert stats.rows == n and read == [block_rows, block_rows] and max(handed) <= block_rows
     assert (dir_ / "m.parquet").read_bytes() == (ref_dir / "m.parquet").read_bytes()
-    assert blocks.row_count(dir_ / "m.parquet") == n
+    assert telemetry.row_count(dir_ / "m.parquet") == n
 
 
 def test_readers_get_bounded_blocks_or_whole_row_groups_when_asked(tmp_path, monkeypatch):
@@ -138,6 +138,6 @@ def test_the_results_switch_pyarrow_to_the_system_pool_and_back():
     import pyarrow as pa
 
     before = pa.default_memory_pool().backend_name
-    with finish.bounded_memory():
+    with memory.bounded_memory():
         assert pa.default_memory_pool().backend_name == "system"
     assert pa.default_memory_pool().backend_name == before
