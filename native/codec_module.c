@@ -20,34 +20,35 @@ typedef struct {
 
 static PyTypeObject EncoderType;
 
+/* *out = int(obj) (as Python's int() takes it) when in lo..hi; else -1 with the exception set. */
+static int int_in_range(PyObject *obj, const char *name, long lo, long hi, long *out)
+{
+    PyObject *as_int = PyNumber_Long(obj);
+    long v;
+    if (as_int == NULL)
+        return -1;
+    v = PyLong_AsLong(as_int);
+    Py_DECREF(as_int);
+    if (v == -1 && PyErr_Occurred())
+        return -1;
+    if (v < lo || v > hi) {
+        PyErr_Format(PyExc_ValueError, "%s must be in %ld..%ld, got %R", name, lo, hi, obj);
+        return -1;
+    }
+    *out = v;
+    return 0;
+}
+
 static int Encoder_init(EncoderObject *self, PyObject *args, PyObject *kwds)
 {
     static char *names[] = {"sysid", "compid", NULL};
-    PyObject *sysid_obj, *compid_obj, *as_int;
+    PyObject *sysid_obj, *compid_obj;
     long sysid, compid;
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "OO", names, &sysid_obj, &compid_obj))
         return -1;
     /* int(sysid), int(compid), as the reference takes them */
-    if ((as_int = PyNumber_Long(sysid_obj)) == NULL)
+    if (int_in_range(sysid_obj, "sysid", 1, 255, &sysid) || int_in_range(compid_obj, "compid", 0, 255, &compid))
         return -1;
-    sysid = PyLong_AsLong(as_int);
-    Py_DECREF(as_int);
-    if (sysid == -1 && PyErr_Occurred())
-        return -1;
-    if (sysid < 1 || sysid > 255) {
-        PyErr_Format(PyExc_ValueError, "sysid must be in 1..255, got %R", sysid_obj);
-        return -1;
-    }
-    if ((as_int = PyNumber_Long(compid_obj)) == NULL)
-        return -1;
-    compid = PyLong_AsLong(as_int);
-    Py_DECREF(as_int);
-    if (compid == -1 && PyErr_Occurred())
-        return -1;
-    if (compid < 0 || compid > 255) {
-        PyErr_Format(PyExc_ValueError, "compid must be in 0..255, got %R", compid_obj);
-        return -1;
-    }
     self->enc.sysid = (uint8_t)sysid;
     self->enc.compid = (uint8_t)compid;
     self->enc.seq = 0;

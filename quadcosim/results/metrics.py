@@ -626,6 +626,13 @@ def round_floats(obj: object, digits: int = SIGNIFICANT_DIGITS) -> object:
     raise TypeError(f"metrics value of type {type(obj).__name__} is not JSON-able: {obj!r}")
 
 
+#: units of the metrics whose names do not say them (``metrics.json``'s ``units``)
+METRIC_UNITS: dict[str, object] = {
+    "control_effort": {"U1": "N^2*s", "U2": "N^2*s", "U3": "N^2*s", "U4": "N^2*m^2*s", "rotor": "rad^2/s"},
+    "attitude": "rad",
+}
+
+
 def compute_metrics(run: Run, settings: MetricSettings | None = None) -> dict[str, object]:
     """Every metric of a run as a JSON-able dict (floats rounded, see :func:`round_floats`).
 
@@ -655,10 +662,7 @@ def compute_metrics(run: Run, settings: MetricSettings | None = None) -> dict[st
         "scenario": run.name,
         "duration_s": duration,
         "settings": asdict(settings),
-        "units": {
-            "control_effort": {"U1": "N^2*s", "U2": "N^2*s", "U3": "N^2*s", "U4": "N^2*m^2*s", "rotor": "rad^2/s"},
-            "attitude": "rad",
-        },
+        "units": METRIC_UNITS,
         "vehicles": vehicles,
         "formation": formation_metrics(run, settings),
         "separation": separation_metrics(team),
@@ -703,6 +707,6 @@ __all__ = [
     "control_effort", "formation_error", "formation_frame", "nominal_offsets", "slot_error", "convergence_time", "formation_metrics",
     "pair_distance", "min_pair_distance", "separation_metrics", "rectangle_distance",
     "stationary_obstacles", "obstacle_metrics", "scenario_disturbances", "rejection_time",
-    "disturbance_metrics", "mode_intervals", "round_floats", "compute_metrics", "write_metrics",
+    "disturbance_metrics", "mode_intervals", "round_floats", "METRIC_UNITS", "compute_metrics", "write_metrics",
     "RUN_STATUSES", "read_status",
 ]

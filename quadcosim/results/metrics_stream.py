@@ -595,10 +595,7 @@ def stream_metrics(run: Run, settings: M.MetricSettings | None = None, block_row
         "scenario": run.name,
         "duration_s": duration,
         "settings": asdict(settings),
-        "units": {
-            "control_effort": {"U1": "N^2*s", "U2": "N^2*s", "U3": "N^2*s", "U4": "N^2*m^2*s", "rotor": "rad^2/s"},
-            "attitude": "rad",
-        },
+        "units": M.METRIC_UNITS,
         "vehicles": vehicles,
         "formation": got["formation"],
         "separation": _separation(team, closest),
