@@ -126,7 +126,7 @@ class CompiledTeam:
         LinkClosed, TimeoutError
             As :meth:`.FleetLink.arrivals`.
         """
-        core, step, n = self.core, self.step, len(self.clients)
+        core, n = self.core, len(self.clients)
         t_us = None
         while True:
             if stop is not None and stop():
