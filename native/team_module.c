@@ -81,6 +81,8 @@ typedef struct {
     /* control rows not yet in the spool */
     double *rows;
     size_t nrows, cap;
+    /* the cascade's 11 floats of the last answer (for the hooks) */
+    double out[11];
 } vehicle_t;
 
 typedef struct {
@@ -104,6 +106,10 @@ typedef struct {
     double mode;
     Py_ssize_t answered;
     long long sets_completed;
+    /* the vehicles answered here since the last take_answered(), in order (for the hooks) */
+    Py_ssize_t *done;
+    Py_ssize_t ndone, done_cap;
+    int track; /* keep the list (a run with step hooks) */
     uint8_t buf[RECV_SIZE];
 } TeamObject;
 
@@ -291,6 +297,21 @@ static int answer(TeamObject *self, Py_ssize_t i, PyObject *odd)
     uint8_t frame[ANSWER_MAX];
     if (cascade_api->step(v->casc, v->values, ref, self->dt, out) != QC_CASCADE_OK)
         return hand_back(odd, i, K_ANSWER, Py_BuildValue("()"));
+    /* from here on the vehicle is answered (here, or by the checked path Python is handed) */
+    memcpy(v->out, out, sizeof out);
+    if (self->track) {
+        if (self->ndone == self->done_cap) {
+            Py_ssize_t cap = 2 * self->done_cap;
+            Py_ssize_t *d = (Py_ssize_t *)realloc(self->done, (size_t)cap * sizeof(Py_ssize_t));
+            if (d == NULL) {
+                PyErr_NoMemory();
+                return -1;
+            }
+            self->done = d;
+            self->done_cap = cap;
+        }
+        self->done[self->ndone++] = i;
+    }
     ok = om > 0.0;
     for (int k = 0; ok && k < 4; k++) {
         u[k] = out[7 + k] / om;
@@ -356,11 +377,12 @@ static int answer(TeamObject *self, Py_ssize_t i, PyObject *odd)
     return 0;
 }
 
-/* the vehicle's set is in and not answered: answer it if it is the step's, else check the lockstep */
+/* the vehicle's set is in and not answered: answer it if it is the step's, else check the lockstep
+ * (real time: the sets are answered when Python says, answer_fresh) */
 static int consider(TeamObject *self, Py_ssize_t i, PyObject *odd)
 {
     vehicle_t *v = &self->v[i];
-    if (!self->step_ready || v->time_usec < 0 || v->time_usec == v->answered_usec)
+    if (!self->lockstep || !self->step_ready || v->time_usec < 0 || v->time_usec == v->answered_usec)
         return 0;
     if (v->time_usec == self->t_step)
         return answer(self, i, odd);
@@ -438,9 +460,11 @@ static int Team_init(TeamObject *self, PyObject *args, PyObject *kwds)
     self->n = PySequence_Fast_GET_SIZE(fast);
     self->v = (vehicle_t *)calloc((size_t)(self->n ? self->n : 1), sizeof(vehicle_t));
     self->refs = (double *)calloc((size_t)(self->n ? self->n : 1) * 11, sizeof(double));
+    self->done_cap = self->n ? self->n : 1;
+    self->done = (Py_ssize_t *)calloc((size_t)self->done_cap, sizeof(Py_ssize_t));
     self->armed = (unsigned char *)calloc((size_t)(self->n ? self->n : 1), 1);
     self->keep = PyList_New(0);
-    if (self->v == NULL || self->refs == NULL || self->armed == NULL || self->keep == NULL) {
+    if (self->v == NULL || self->refs == NULL || self->armed == NULL || self->done == NULL || self->keep == NULL) {
         Py_DECREF(fast);
         PyErr_NoMemory();
         return -1;
@@ -497,6 +521,7 @@ static void Team_dealloc(TeamObject *self)
             free(self->v[i].rows);
     free(self->v);
     free(self->refs);
+    free(self->done);
     free(self->armed);
     free(self->by_fd);
     Py_XDECREF(self->keep);
@@ -770,6 +795,107 @@ static PyObject *Team_take_rows_of(TeamObject *self, PyObject *arg)
     return b;
 }
 
+static int is_fresh(const vehicle_t *v)
+{
+    return v->time_usec >= 0 && v->time_usec != v->answered_usec;
+}
+
+/* answer_fresh() -> [(i, kind, what)]: real time: answer every vehicle whose set waits, with the
+ * step's references (set_step), in index order; what is left for Python as serve's list */
+static PyObject *Team_answer_fresh(TeamObject *self, PyObject *unused)
+{
+    PyObject *odd = PyList_New(0);
+    (void)unused;
+    if (odd == NULL)
+        return NULL;
+    if (!self->step_ready) {
+        Py_DECREF(odd);
+        return PyErr_Format(PyExc_RuntimeError, "answer_fresh before set_step");
+    }
+    for (Py_ssize_t i = 0; i < self->n; i++)
+        if (is_fresh(&self->v[i]) && answer(self, i, odd) < 0) {
+            Py_DECREF(odd);
+            return NULL;
+        }
+    return odd;
+}
+
+/* fresh_indices() -> [i]: the vehicles whose set waits for its answer */
+static PyObject *Team_fresh_indices(TeamObject *self, PyObject *unused)
+{
+    PyObject *out = PyList_New(0);
+    (void)unused;
+    if (out == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < self->n; i++)
+        if (is_fresh(&self->v[i])) {
+            PyObject *k = PyLong_FromSsize_t(i);
+            if (k == NULL || PyList_Append(out, k) < 0) {
+                Py_XDECREF(k);
+                Py_DECREF(out);
+                return NULL;
+            }
+            Py_DECREF(k);
+        }
+    return out;
+}
+
+/* counts() -> (fresh, with_values, latest_fresh_usec): how many sets wait, how many vehicles have
+ * a state at all, the latest time among the waiting sets (-1 without) */
+static PyObject *Team_counts(TeamObject *self, PyObject *unused)
+{
+    Py_ssize_t fresh = 0, have = 0;
+    long long latest = -1;
+    (void)unused;
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        const vehicle_t *v = &self->v[i];
+        have += v->have_values != 0;
+        if (is_fresh(v)) {
+            fresh++;
+            if (v->time_usec > latest)
+                latest = v->time_usec;
+        }
+    }
+    return Py_BuildValue("(nnL)", fresh, have, latest);
+}
+
+static PyObject *floats_of(const double *x, int n)
+{
+    PyObject *t = PyTuple_New(n);
+    if (t == NULL)
+        return NULL;
+    for (int k = 0; k < n; k++) {
+        PyObject *f = PyFloat_FromDouble(x[k]);
+        if (f == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, k, f);
+    }
+    return t;
+}
+
+/* take_answered() -> [(i, state 13 floats, cascade 11 floats)]: the vehicles answered here (or
+ * handed to the checked path) since the last call, in order, for the step hooks */
+static PyObject *Team_take_answered(TeamObject *self, PyObject *unused)
+{
+    PyObject *out = PyList_New(self->ndone);
+    (void)unused;
+    if (out == NULL)
+        return NULL;
+    for (Py_ssize_t k = 0; k < self->ndone; k++) {
+        vehicle_t *v = &self->v[self->done[k]];
+        PyObject *item = Py_BuildValue("(nNN)", self->done[k], floats_of(v->values, 13), floats_of(v->out, 11));
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, k, item);
+    }
+    self->ndone = 0;
+    return out;
+}
+
 static PyObject *Team_fresh(TeamObject *self, PyObject *arg)
 {
     Py_ssize_t i;
@@ -835,6 +961,26 @@ static PyObject *Team_get_answered(TeamObject *self, void *c)
     return PyLong_FromSsize_t(self->answered);
 }
 
+static PyObject *Team_get_track(TeamObject *self, void *c)
+{
+    (void)c;
+    return PyBool_FromLong(self->track);
+}
+
+static int Team_set_track(TeamObject *self, PyObject *value, void *c)
+{
+    int b;
+    (void)c;
+    if (value == NULL || (b = PyObject_IsTrue(value)) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "track_answers is a truth value");
+        return -1;
+    }
+    self->track = b;
+    self->ndone = 0;
+    return 0;
+}
+
 static PyObject *Team_get_sets(TeamObject *self, void *c)
 {
     (void)c;
@@ -844,6 +990,7 @@ static PyObject *Team_get_sets(TeamObject *self, void *c)
 static PyGetSetDef Team_getset[] = {
     {"answered", (getter)Team_get_answered, NULL, "Vehicles answered for the step set last", NULL},
     {"sets_completed", (getter)Team_get_sets, NULL, "Frame sets completed here so far", NULL},
+    {"track_answers", (getter)Team_get_track, (setter)Team_set_track, "Keep the answered vehicles for take_answered", NULL},
     {NULL},
 };
 
@@ -858,6 +1005,10 @@ static PyMethodDef Team_methods[] = {
     {"time_usec", (PyCFunction)Team_time_usec, METH_O, "time_usec(i) of the latest set"},
     {"values", (PyCFunction)Team_values, METH_O, "values(i): the latest state's 13 floats, or None"},
     {"unanswered", (PyCFunction)Team_unanswered, METH_NOARGS, "indices not answered for the step"},
+    {"answer_fresh", (PyCFunction)Team_answer_fresh, METH_NOARGS, "real time: answer every waiting set -> [(i, kind, what)]"},
+    {"fresh_indices", (PyCFunction)Team_fresh_indices, METH_NOARGS, "indices whose set waits for its answer"},
+    {"counts", (PyCFunction)Team_counts, METH_NOARGS, "(fresh, with values, latest fresh time [us])"},
+    {"take_answered", (PyCFunction)Team_take_answered, METH_NOARGS, "[(i, state, cascade floats)] answered since"},
     {NULL},
 };
 

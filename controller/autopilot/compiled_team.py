@@ -20,9 +20,19 @@ Python with the link state exported into the vehicle's :class:`.HilClient`, the 
 code does it, and the state is adopted back. Nothing changes a byte on the wire or a number in
 the telemetry (the tests fly both side by side).
 
-Used for lockstep runs whose vehicles all fly compiled cascades on ground truth or
-``HIL_STATE_QUATERNION`` with no hooks (:func:`usable`): hooks (ground links), the estimator, real
-time and ``QUADCOSIM_NATIVE=0`` keep the Python loop.
+**Real time** (:meth:`CompiledTeam.fly_realtime`) flies :func:`.team_flight._fly_realtime`: the
+compiled call only reads and completes the frame sets; Python plans for the latest time among
+them and the call answers every waiting set at once.
+
+**Step hooks** (the ground-station links) that take plain floats (``step_values``, see
+:data:`.team_flight.StepHook`) are called after each compiled call, for the vehicles it
+answered, in the order it answered them, with the same 13 + 11 floats the Python loop hands
+them. A hook with ``commands_served`` (a count of the ground-station datagrams it served) may
+have changed a cascade's gains: the compiled cascades take their constants again when it moves.
+
+Used for runs whose vehicles all fly compiled cascades on ground truth or ``HIL_STATE_QUATERNION``
+with no object hooks (:func:`usable`): object hooks, the estimator, lockstep runs with
+ground-station links and ``QUADCOSIM_NATIVE=0`` keep the Python loop.
 """
 
 from __future__ import annotations
@@ -48,9 +58,16 @@ ROWS_EVERY = 256
 
 def usable(step) -> bool:
     """Whether :class:`CompiledTeam` flies ``step`` (a :class:`.team_flight.TeamStep`): the
-    compiled team step is built, the run is lockstep without hooks on ground truth (no
-    estimator), every cascade is compiled and every control log decimates alike."""
-    if not NATIVE or not step.lockstep or step.hooks or step.value_hooks or step.estimating:
+    compiled team step is built, the run has no object hooks (plain-float hooks are fine) and
+    flies on ground truth (no estimator), every cascade is compiled and every control log
+    decimates alike."""
+    if not NATIVE or step.hooks or step.estimating:
+        return False
+    if step.lockstep and step.value_hooks:
+        # lockstep with ground stations keeps the Python loop's pace: their streams and
+        # set-points come on the wall clock while the failsafes (offboard loss, manual control
+        # loss, COM_DISARM_PRFLT) count simulation time, which the compiled loop makes run
+        # several times faster than a ground station can follow
         return False
     if not all(type(c) is CompiledCascade for c in step.cascades):
         return False
@@ -111,6 +128,12 @@ class CompiledTeam:
         self.t_us = -1
         self._steps = 0
         step.array_refs = True
+        self.hooks = step.value_hooks
+        self.core.track_answers = bool(self.hooks)
+        owners = [getattr(h, "__self__", None) for h in self.hooks]
+        #: the hooks that count the ground-station datagrams they served (gains may change)
+        self._commanders = [o for o in owners if hasattr(o, "commands_served")]
+        self._served = self._commands_served()
 
     # -- the loop -----------------------------------------------------------------------------
 
@@ -149,6 +172,62 @@ class CompiledTeam:
             if t_us >= end_usec:
                 return
 
+    def fly_realtime(self, leader: int, end_usec: int, stop: Callable[[], bool] | None) -> None:
+        """:func:`.team_flight._fly_realtime`: every waiting frame set answered as soon as it is
+        in (those that came together, together), the planner run for the latest time among them
+        with the latest state of the others (once every vehicle has sent one); a time planned
+        already is planned again only for a fresh state of the leader."""
+        core, n = self.core, len(self.clients)
+        plan_us = -1
+        while True:
+            if stop is not None and stop():
+                return
+            try:
+                fresh, have, latest = core.counts()
+                while fresh == 0 or (have < n and fresh < n):
+                    self._wait()
+                    fresh, have, latest = core.counts()
+            except RunEnded:
+                return
+            if latest > plan_us or core.fresh(leader):
+                plan_us = max(plan_us, latest)
+                self.t_us = plan_us
+                self._plan(plan_us)
+            a = time.perf_counter()
+            odd = core.answer_fresh()
+            self.step.timing.team += time.perf_counter() - a
+            for i, kind, what in odd:
+                self._python(i, kind, what)
+            self._call_hooks()
+            self._steps += 1
+            if self._steps % ROWS_EVERY == 0:
+                self.hand_rows()
+            if plan_us >= end_usec:
+                return
+
+    def _commands_served(self) -> int:
+        return sum(o.commands_served for o in self._commanders)
+
+    def _call_hooks(self) -> None:
+        """The plain-float hooks for the vehicles the compiled call answered since the last call;
+        the compiled cascades' constants again when a ground station may have changed them."""
+        if not self.hooks:
+            return
+        step = self.step
+        a = time.perf_counter()
+        armed, mode = step.armed, step.mode
+        for i, s, v in self.core.take_answered():
+            for hook in self.hooks:
+                hook(i, s, v, armed[i], mode)
+        if self._commanders:
+            served = self._commands_served()
+            if served != self._served:
+                self._served = served
+                for cascade in step.cascades:
+                    if cascade._constants_changed():
+                        cascade._refresh_constants()
+        step.timing.io += time.perf_counter() - a
+
     def _plan(self, t_us: int) -> None:
         step, core = self.step, self.core
         leader = step.planner.leader
@@ -168,6 +247,7 @@ class CompiledTeam:
                 read = read or kind in (K_READ, K_FEED)
             # a set the reference read may be the step's: answer it
             odd = self.core.serve(None) if read else ()
+        self._call_hooks()
 
     def _wait(self) -> None:
         """Wait for the next ready links and serve them (:meth:`.FleetLink._arrivals`' waits)."""

@@ -390,9 +390,12 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
         t_wall0 = time.monotonic()
         cpu0 = time.process_time()
-        if lockstep and compiled_team.usable(team_step):
+        if compiled_team.usable(team_step):
             team_core = compiled_team.CompiledTeam(team_step, fleet, grace)
-            team_core.fly(planner.leader, dt_usec, end_usec, stop)
+            if lockstep:
+                team_core.fly(planner.leader, dt_usec, end_usec, stop)
+            else:
+                team_core.fly_realtime(planner.leader, end_usec, stop)
         elif lockstep:
             _fly_lockstep(fleet, planner.leader, dt_usec, end_usec, team_step.plan, team_step.answer, stop)
         else:

@@ -153,6 +153,8 @@ class GroundLinkHook:
         self._readable = [False] * len(links)
         self._next_timers = [now] * len(links)
         self._next_due = [link.next_due for link in links]
+        #: reads of a link that held datagrams (a command may have changed the cascades' gains)
+        self.commands_served = 0
 
     def __call__(self, i: int, state: VehicleState, out: CascadeOutput, armed: bool, mode: str) -> None:
         """The ``StepHook`` form: vehicle ``i``'s state and cascade output objects."""
@@ -171,6 +173,8 @@ class GroundLinkHook:
         link = self.links[i]
         readable = self._readable[i]
         if readable or now >= self._next_timers[i]:
+            if readable:
+                self.commands_served += 1
             self._readable[i] = False
             self._next_timers[i] = now + GROUND_TIMER_PERIOD
             link.poll(read=readable)  # the timers alone when the last look found no datagram

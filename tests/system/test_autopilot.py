@@ -418,11 +418,13 @@ def test_the_compiled_paths_fly_as_the_python_reference(tmp_path, monkeypatch, f
 # -- the compiled team step answers as the Python loop, unusual bytes included --------------------
 
 
-def _scripted_gateway(server: socket.socket, sysid: int, steps: int, dt_us: int, pos, tricks: dict, wire: list) -> None:
+def _scripted_gateway(server: socket.socket, sysid: int, steps: int, dt_us: int, pos, tricks: dict, wire: list,
+                      barrier: threading.Barrier | None = None) -> None:  # fmt: skip
     """One vehicle's gateway for the team test: a frame set per step, each sent once its answer
-    to the one before is in; ``tricks`` by step: ``garbage`` before the set, ``split`` in two
-    writes, ``repeat`` (the set sent again after its answer, to be answered again). Every byte
-    the controller sends is kept in ``wire``."""
+    to the one before is in (with ``barrier``: once every vehicle's is, as a real-time gateway
+    sends the whole team's sets together); ``tricks`` by step: ``garbage`` before the set,
+    ``split`` in two writes, ``repeat`` (the set sent again after its answer, to be answered
+    again). Every byte the controller sends is kept in ``wire``."""
     conn, _ = server.accept()
     conn.settimeout(10.0)
     enc = framing.Encoder(sysid, messages.SIMULATOR_COMPONENT_ID)
@@ -438,6 +440,8 @@ def _scripted_gateway(server: socket.socket, sysid: int, steps: int, dt_us: int,
 
     try:
         for k in range(steps):
+            if barrier is not None:
+                barrier.wait(10.0)
             t_us = k * dt_us
             p = (pos[0] + 0.01 * k, pos[1], pos[2] - 0.002 * k)
             data = _frames(enc, t_us, p)
@@ -458,18 +462,46 @@ def _scripted_gateway(server: socket.socket, sysid: int, steps: int, dt_us: int,
         conn.close()
 
 
-def _fly_scripted_team(tmp_path, compiled: bool, steps: int = 40) -> tuple[list[bytes], list[bytes], dict]:
+class _RecordingHook:
+    """A plain-float step hook (as the ground-station links' ``step_values``) keeping every call;
+    at ``retune_at`` [s] of the last vehicle it sets the team's outer-loop gain as a ground
+    station's ``POS_XY_C1`` does, and counts the command served."""
+
+    def __init__(self, retune_at: float = 0.08) -> None:
+        self.calls: list[tuple] = []
+        self.commands_served = 0
+        self.cascades: list = []
+        self.retune_at = retune_at
+
+    def step_values(self, i: int, s, v, armed: bool, mode: str) -> None:
+        from dataclasses import replace
+
+        self.calls.append((i, tuple(s), tuple(v), bool(armed), mode))
+        if i == len(self.cascades) - 1 and s[0] >= self.retune_at and not self.commands_served:
+            for c in self.cascades:
+                g = c.position.gains
+                c.position.gains = replace(g, xy=replace(g.xy, c1=3.0 * g.xy.c1))
+            self.commands_served += 1
+
+
+def _fly_scripted_team(tmp_path, compiled: bool, steps: int = 40, realtime: bool = False,
+                       retune: bool = True) -> tuple[list[bytes], list[bytes], dict]:  # fmt: skip
     """Scenario 1's team (3 vehicles, ANFIS) against three scripted gateways, by the compiled
-    team step or by the Python loop; returns each link's bytes, each control spool, the counters."""
+    team step or by the Python loop, in lockstep or in real time (then with a recording step
+    hook); returns each link's bytes, each control spool, the counters and the hook's calls."""
     from quadcosim.controller.autopilot import compiled_team
     from quadcosim.controller.autopilot.process import Status
-    from quadcosim.controller.autopilot.team_flight import TeamStep, TeamTiming, _fly_lockstep
+    from quadcosim.controller.autopilot.team_flight import TeamStep, TeamTiming, _fly_lockstep, _fly_realtime
     from quadcosim.controller.team.planner import TeamPlanner
     from quadcosim.core.schema.run import RunConfig
-    from quadcosim.core.schema.scenario import load_scenario
+    from quadcosim.core.schema.scenario import load_scenario, replace_in
     from pathlib import Path
 
     sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper_scenario1.toml")
+    if realtime:
+        sc = replace_in(sc, mode="realtime")
+    barrier = threading.Barrier(len(sc.team)) if realtime else None
+    hook = _RecordingHook(0.08 if retune else math.inf)
     dt_us = int(round(sc.dt * 1e6))
     tricks = [{}, {3: "garbage", 6: "split", 9: "repeat", 12: "garbage", 13: "repeat"}, {20: "split"}]
     servers, wires, threads = [], [[], [], []], []
@@ -479,28 +511,36 @@ def _fly_scripted_team(tmp_path, compiled: bool, steps: int = 40) -> tuple[list[
         s.listen(1)
         servers.append(s)
         pos = (float(v.position[0]), float(v.position[1]), -10.0)
-        threads.append(threading.Thread(target=_scripted_gateway, args=(s, i + 1, steps, dt_us, pos, tricks[i], wires[i]),
-                                        daemon=True))  # fmt: skip
+        threads.append(threading.Thread(target=_scripted_gateway,
+                                        args=(s, i + 1, steps, dt_us, pos, tricks[i], wires[i], barrier), daemon=True))
         threads[-1].start()
     clients = [HilClient(i + 1, s.getsockname()[1], home=HOME, name=f"vehicle {i}") for i, s in enumerate(servers)]
     for c in clients:
         c.connect(timeout=5.0)
     cascades = [build_cascade(v.vehicle, "anfis") for v in sc.team]
+    hook.cascades = cascades
     logs = [ControlLog(tmp_path / f"{i}.control.spool", 1, sc.dt) for i in range(len(sc.team))]
     timing = TeamTiming()
-    step = TeamStep(sc, RunConfig(), clients, cascades, TeamPlanner(sc), logs, None, (), (steps - 1) * dt_us,
-                    Status(None), timing)  # fmt: skip
-    fleet = FleetLink(clients, 10.0, (steps - 1) * dt_us, 0.0)
+    hooks = (hook,) if realtime else ()
+    end_us = (steps - 1) * dt_us
+    step = TeamStep(sc, RunConfig(), clients, cascades, TeamPlanner(sc), logs, None, hooks, end_us, Status(None), timing)
+    fleet = FleetLink(clients, 10.0, end_us, 0.0)
     try:
         if compiled:
             assert compiled_team.usable(step)
-            team = compiled_team.CompiledTeam(step, fleet, (steps - 1) * dt_us)
+            team = compiled_team.CompiledTeam(step, fleet, end_us)
             try:
-                team.fly(step.planner.leader, dt_us, (steps - 1) * dt_us, None)
+                if realtime:
+                    team.fly_realtime(step.planner.leader, end_us + dt_us, None)
+                else:
+                    team.fly(step.planner.leader, dt_us, end_us, None)
             finally:
                 team.finish()
+        elif realtime:
+            # an end past the last set: every set is answered, then the gateways' closes end the run
+            _fly_realtime(fleet, step.planner.leader, end_us + dt_us, step.plan, step.answer_all, None)
         else:
-            _fly_lockstep(fleet, step.planner.leader, dt_us, (steps - 1) * dt_us, step.plan, step.answer, None)
+            _fly_lockstep(fleet, step.planner.leader, dt_us, end_us, step.plan, step.answer, None)
     finally:
         for lg in logs:
             lg.close()
@@ -511,21 +551,33 @@ def _fly_scripted_team(tmp_path, compiled: bool, steps: int = 40) -> tuple[list[
             s.close()
     spools = [(tmp_path / f"{i}.control.spool").read_bytes() for i in range(len(sc.team))]
     counters = [(dict(c.counters), c.parser.counters) for c in clients]
-    return [b"".join(w) for w in wires], spools, {"counters": counters, "timing": timing}
+    return [b"".join(w) for w in wires], spools, {"counters": counters, "timing": timing, "hook": hook.calls}
 
 
-def test_the_compiled_team_step_answers_as_the_python_loop(tmp_path):
+@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
+def test_the_compiled_team_step_answers_as_the_python_loop(tmp_path, realtime):
     """Three links, one with garbage, split frames and re-sent sets: the compiled team step
     (``native/team_module.c``) sends the same bytes, writes the same control rows and counts
-    the same as the Python loop over the vehicles (which hands it the unusual cases)."""
+    the same as the Python loop over the vehicles (which hands it the unusual cases), in
+    lockstep and in real time; in real time a plain-float step hook (as the ground-station
+    links') gets the same calls, and a gain it sets mid-flight changes the compiled cascades'
+    answers from the next step as it changes the reference's."""
     from quadcosim.controller.autopilot import compiled_team
 
     if not compiled_team.NATIVE:
         pytest.skip("the compiled team step is not built (pip install -e .)")
     (tmp_path / "c").mkdir()
     (tmp_path / "p").mkdir()
-    wire_c, spool_c, info_c = _fly_scripted_team(tmp_path / "c", compiled=True)
-    wire_p, spool_p, info_p = _fly_scripted_team(tmp_path / "p", compiled=False)
+    wire_c, spool_c, info_c = _fly_scripted_team(tmp_path / "c", compiled=True, realtime=realtime)
+    wire_p, spool_p, info_p = _fly_scripted_team(tmp_path / "p", compiled=False, realtime=realtime)
+    # each vehicle's calls in order (how the team's sets group into wake-ups is the scheduler's)
+    assert sorted(info_c["hook"], key=lambda c: c[0]) == sorted(info_p["hook"], key=lambda c: c[0])
+    assert len(info_c["hook"]) == (3 * 40 if realtime else 0)  # every step of every vehicle (a re-sent set is no step)
+    if realtime:
+        # the retune showed: the same flight without it answers otherwise after 0.08 s
+        (tmp_path / "n").mkdir()
+        wire_n, _spool_n, _info_n = _fly_scripted_team(tmp_path / "n", compiled=True, realtime=True, retune=False)
+        assert wire_n != wire_c
     assert [len(w) for w in wire_c] == [len(w) for w in wire_p]
     assert wire_c == wire_p
     assert spool_c == spool_p

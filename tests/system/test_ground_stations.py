@@ -181,7 +181,9 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
             eventually(lambda tel=tel: tel.armed() and tel.in_air(), 10.0, f"vehicle {k} armed in air")
         lat, lon, _ = ned_to_geodetic(list(ned(tels[2])), DEFAULT_ORIGIN)
         assert tels[2].position().latitude_deg == pytest.approx(lat, abs=2e-6)
-        assert in_formation(tels, [(-3.0, 3.0), (-3.0, -3.0)], 0.5), offsets_from_leader(tels)
+        # each vehicle's telemetry is its own snapshot, taken while the team may still be converging
+        eventually(lambda: in_formation(tels, [(-3.0, 3.0), (-3.0, -3.0)], 0.5), 20.0,
+                   "triangle about the leader")
 
         # refused and malformed commands, over pymavlink (the leader's and follower 1's offboard ports)
         wait_msg(f1_pm, "HEARTBEAT", 10.0, sysid=2)
