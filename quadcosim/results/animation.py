@@ -15,10 +15,12 @@ last frame is held 2 s before the loop starts again. Frame times and trails are 
 from the telemetry; a vehicle whose log ends (a partial run) disappears from then on.
 
 Speed and bytes. The static part (axes, obstacles, legend) is drawn once; each frame restores
-it and draws only the moving artists (blitting), then Pillow maps the frame onto one palette,
-built from the first and last frames, and writes the GIF. This takes about a second for 150
-frames, where matplotlib's ``PillowWriter`` re-draws the whole figure for every frame. Nothing
-in the file depends on the machine or the time of day: the same run gives the same bytes.
+it and draws only the moving artists (blitting); the corner's clock is written by Pillow in
+matplotlib's own font (laying out a matplotlib text for every frame took a third of the
+animation's time); then Pillow maps the frame onto one palette, built from the first and last
+frames, and writes the GIF. matplotlib's ``PillowWriter`` re-draws the whole figure for every
+frame instead. Nothing in the file depends on the machine or the time of day: the same run
+gives the same bytes.
 """
 
 from __future__ import annotations
@@ -45,6 +47,10 @@ SIZE_PX = (int(SIZE[0] * DPI), int(SIZE[1] * DPI))
 #: the plot area in figure fractions (left, bottom, width, height); the legend is to its right
 AXES_RECT = (0.09, 0.1, 0.65, 0.82)
 PALETTE_COLOURS = 96
+#: the clock's font size [pt], its box's padding and line spacing [px]
+CLOCK_FONT_PT = 8
+CLOCK_PAD_PX = 3
+CLOCK_SPACING_PX = 2
 
 
 def frame_times(run: Run, fps: float = FPS, max_frames: int = MAX_FRAMES) -> np.ndarray:
@@ -96,8 +102,9 @@ def write_animation(run: Run, path: str | Path, *, fps: float = FPS, max_frames:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
+    from matplotlib import font_manager
     from matplotlib.patches import Circle
-    from PIL import Image
+    from PIL import Image, ImageDraw, ImageFont
 
     if fps <= 0 or max_frames < 2:
         raise ValueError(f"fps must be > 0 and max_frames >= 2, got fps={fps!r}, max_frames={max_frames!r}")
@@ -149,11 +156,13 @@ def write_animation(run: Run, path: str | Path, *, fps: float = FPS, max_frames:
         speedup = (times[-1] - times[0]) / max(len(times) - 1, 1) * fps
         ax.text(0.99, 0.01, f"×{speedup:.3g} speed", transform=ax.transAxes, va="bottom", ha="right", fontsize=7,
                 color="0.35")
-        clock = ax.text(0.01, 0.99, "", transform=ax.transAxes, va="top", ha="left", fontsize=8, animated=True,
-                        bbox={"boxstyle": "round", "fc": "white", "ec": "0.7", "alpha": 0.9})
+        font = ImageFont.truetype(font_manager.findfont(font_manager.FontProperties()), round(CLOCK_FONT_PT * DPI / 72))
         F.no_offsets(fig)
         canvas.draw()
         background = canvas.copy_from_bbox(fig.bbox)
+        # the clock's corner [px from the top left]: 1 % of the plot area in from its top left
+        x0, y1 = ax.transAxes.transform((0.01, 0.99))
+        corner = (int(round(x0)) + CLOCK_PAD_PX, SIZE_PX[1] - int(round(y1)) + CLOCK_PAD_PX)
 
         leader = run.leader()
         stretches = M.mode_intervals(leader) if leader is not None else []
@@ -176,9 +185,13 @@ def write_animation(run: Run, path: str | Path, *, fps: float = FPS, max_frames:
             i = int(np.searchsorted(starts, t, side="right")) - 1
             if i >= 0:
                 label += f"\nleader: {stretches[i]['mode']}"
-            clock.set_text(label)
-            ax.draw_artist(clock)
-            frames.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+            frame = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy())
+            pen = ImageDraw.Draw(frame)
+            left, top, right, bottom = pen.multiline_textbbox(corner, label, font=font, spacing=CLOCK_SPACING_PX)
+            pen.rounded_rectangle((left - CLOCK_PAD_PX, top - CLOCK_PAD_PX, right + CLOCK_PAD_PX, bottom + CLOCK_PAD_PX),
+                                  radius=CLOCK_PAD_PX, fill=(255, 255, 255), outline=(179, 179, 179))
+            pen.multiline_text(corner, label, font=font, fill=(0, 0, 0), spacing=CLOCK_SPACING_PX)
+            frames.append(frame)
 
     both = Image.new("RGB", (SIZE_PX[0], 2 * SIZE_PX[1]))
     both.paste(frames[0], (0, 0))

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -603,27 +604,54 @@ def run_figure(run: Run, filename: str) -> Figure | None:
     return spec.build(run, *spec.args)
 
 
-def _draw(run: Run, specs: Sequence[RunFigure], out_dir: Path) -> list[bool]:
-    """Build and save each of ``specs``; whether each was drawn (also a worker process's job)."""
+def _draw(run: Run, specs: Sequence[RunFigure], out_dir: Path, claim: Callable[[str], bool] | None = None) -> list[bool]:
+    """Build and save each of ``specs`` (with ``claim``: only those it grants); whether each was
+    drawn here (also a worker process's job)."""
     drawn = []
     for spec in specs:
-        fig = spec.build(run, *spec.args)
+        fig = spec.build(run, *spec.args) if claim is None or claim(spec.filename) else None
         if fig is not None:
             save(fig, out_dir / spec.filename)
         drawn.append(fig is not None)
     return drawn
 
 
-def draw_run_figures(run: Run, out_dir: str | Path, workers: int | None = None) -> list[FigureInfo]:
+def figure_claims(folder: str | Path) -> Callable[[str], bool]:
+    """A claim on each figure file of ``folder``'s run, shared by the processes that draw its
+    figures together: the first to claim a file draws it (an empty marker created exclusively in
+    the folder given, each process going through the figures in its own order), so the work
+    balances itself whichever finishes its other jobs first. The files drawn are the same bytes
+    whoever draws them."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def claim(filename: str) -> bool:
+        try:
+            os.close(os.open(folder / filename, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+        except FileExistsError:
+            return False
+        return True
+
+    return claim
+
+
+def draw_run_figures(run: Run, out_dir: str | Path, workers: int | None = None, claim: Callable[[str], bool] | None = None,
+                     reverse: bool = False) -> list[FigureInfo]:  # fmt: skip
     """Draw every figure of one run that its telemetry allows into ``out_dir``; return what was drawn.
 
     ``workers``: processes to draw in (``None`` or 1: in this process, the faster on a 2-core
     machine, see the module docstring); the figures are dealt out to them in turn, each worker
     a fresh interpreter (the ``spawn`` start method: no state forked from a process with threads)
-    that is sent the run once. The files are the same bytes either way.
+    that is sent the run once. The files are the same bytes either way. ``claim``
+    (:func:`figure_claims`): draw only the figures it grants, in :data:`RUN_FIGURES`' order or
+    with ``reverse`` from its end, and return those (another process draws the rest).
     """
     out_dir = Path(out_dir)
     specs = list(RUN_FIGURES)
+    if claim is not None:
+        order = specs[::-1] if reverse else specs
+        ok = dict(zip((s.filename for s in order), _draw(run, order, out_dir, claim)))
+        return [s.info for s in specs if ok[s.filename]]
     if workers is None or workers <= 1:
         ok = _draw(run, specs, out_dir)
     else:

@@ -4,6 +4,7 @@ figures and the report."""
 from __future__ import annotations
 
 import logging
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -49,8 +50,8 @@ def finish_run(folder: str | Path, vehicles: Sequence[tuple[int, str]] | None = 
     every vehicle whose spools are in the work folder).
 
     The animation is drawn by a child process (:func:`quadcosim.results.draw.start`, or the one
-    :func:`prestart_drawing` started) while this one writes the logs and the metrics and draws
-    the PNG figures; the ground-station tlogs are written by another child meanwhile when one was
+    :func:`prestart_drawing` started) while this one writes the logs and the metrics; then both
+    draw the PNG figures, each taking the next one not yet taken; the ground-station tlogs are written by another child meanwhile when one was
     started for the run (:func:`prestart`); everything here reads the telemetry block by block or
     one vehicle at a time, so memory does not grow with the number of vehicles; and in blocks
     of a bounded number of rows, so it does not grow with the flight's length either
@@ -77,7 +78,8 @@ def _finish_run(folder: Path, vehicles: Sequence[tuple[int, str]] | None, status
             merge_run(folder, vehicles)
         release_memory()
         if figures:
-            drawing = drawing or draw.start(folder, only_animation=True)
+            shutil.rmtree(draw.claims_dir(folder), ignore_errors=True)  # claims of an earlier finish
+            drawing = drawing or draw.start(folder, shared=True)
             drawing.go()
         run = load_run(folder)
         if logs is not None:
@@ -91,22 +93,31 @@ def _finish_run(folder: Path, vehicles: Sequence[tuple[int, str]] | None, status
         release_memory()
         drawn = None
         if drawing is not None:
-            figs, _ = draw.draw(run, folder, animation=False)
+            figs, _ = draw.draw(run, folder, animation=False, shared=True)
         if logs is not None:
             _, rss = logs.result(timeout=DRAW_TIMEOUT)
             log.info("tlogs written in a child process (peak RSS %.1f MB)", rss)
             _CHILD_RSS.setdefault(folder.resolve(), {})["logs"] = float(rss)
         if drawing is not None:
-            _, gif, rss = drawing.result(timeout=DRAW_TIMEOUT)
-            log.info("animation drawn in a child process (peak RSS %.1f MB)", rss)
+            child_figs, gif, rss = drawing.result(timeout=DRAW_TIMEOUT)
+            log.info("animation and %d figure(s) drawn in a child process (peak RSS %.1f MB)", len(child_figs), rss)
             _CHILD_RSS.setdefault(folder.resolve(), {})["draw"] = float(rss)
-            drawn = (figs, gif)
+            drawn = (_in_order(figs + child_figs), gif)
+            shutil.rmtree(draw.claims_dir(folder), ignore_errors=True)
     except BaseException:
         for child in (drawing, logs):
             if child is not None:
                 child.cancel()
         raise
     return report.write_report(run, status=status, figures=figures, metrics=m, drawn=drawn)
+
+
+def _in_order(figures: list) -> list:
+    """The figures drawn by the processes that shared them, in :data:`~.figures.RUN_FIGURES`' order."""
+    from quadcosim.results.figures import RUN_FIGURES
+
+    rank = {f.filename: k for k, f in enumerate(RUN_FIGURES)}
+    return sorted(figures, key=lambda f: rank[f.filename])
 
 
 #: peak resident memory [MB] of the helper processes of a run's results, by run folder
@@ -128,7 +139,7 @@ def prestart_drawing(folder: str | Path) -> None:
     flies (its imports then cost nothing after the flight); :func:`finish_run` uses it."""
     folder = Path(folder).resolve()
     if folder not in _PRESTARTED:
-        _PRESTARTED[folder] = draw_module.start(folder, only_animation=True, wait=True)
+        _PRESTARTED[folder] = draw_module.start(folder, shared=True, wait=True)
 
 
 #: log-writing processes started while a run flies, by run folder (see :func:`prestart`)

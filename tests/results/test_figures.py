@@ -144,3 +144,28 @@ def test_figures_are_the_same_bytes_every_time_and_in_parallel(level_run, tmp_pa
     assert pngs(tmp_path / "b") == a
     assert parallel == first and pngs(tmp_path / "c") == a
     assert all(b"Software" not in data for data in a.values())
+
+
+def test_figures_shared_with_a_drawing_process_are_each_drawn_once_as_the_same_bytes(level_run, tmp_path):
+    """The end of a run: a child process draws the animation and then figures from the last one
+    back, this process figures from the first one on; each file is drawn by exactly one of them
+    and is the same bytes as when one process draws them all."""
+    import shutil
+
+    from quadcosim.results import draw
+
+    alone = F.draw_run_figures(level_run, tmp_path / "alone" / "figures")
+    shutil.rmtree(draw.claims_dir(level_run.folder), ignore_errors=True)
+    child = draw.start(level_run.folder, tmp_path / "shared", shared=True)
+    try:
+        here, gif = draw.draw(load_run(level_run.folder), tmp_path / "shared", animation=False, shared=True)
+        there, child_gif, _rss = child.result(timeout=300)
+    finally:
+        shutil.rmtree(draw.claims_dir(level_run.folder), ignore_errors=True)
+    assert gif is None and child_gif == "figures/flight.gif"
+    names_here, names_there = {f.filename for f in here}, {f.filename for f in there}
+    assert not names_here & names_there
+    assert names_here | names_there == {f.filename for f in alone}
+    for f in alone:
+        assert (tmp_path / "shared" / "figures" / f.filename).read_bytes() == \
+            (tmp_path / "alone" / "figures" / f.filename).read_bytes()  # fmt: skip
