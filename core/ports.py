@@ -27,6 +27,8 @@ GCS_LOCAL_BASE = 18570
 OFFBOARD_LOCAL_BASE = 14580
 OFFBOARD_REMOTE_BASE = 14540
 OFFBOARD_PX4_COUNT = 10
+#: local minus remote port of an offboard link beyond the first ten vehicles (> 254 vehicles)
+OFFBOARD_EXTRA_LOCAL_SHIFT = 1000
 TRAFFIC_BASE = 14560
 
 
@@ -49,11 +51,14 @@ def offboard_ports(instance: int, offset: int = 0, extra_base: int = 24540) -> t
     """(local, remote) UDP ports of the offboard API link of vehicle ``instance``.
 
     The first ten vehicles follow PX4 (local 14580 + i, remote 14540 + i); beyond ten both
-    come from ``extra_base`` (local ``extra_base + 40 + i``, remote ``extra_base + i``).
+    come from ``extra_base`` (local ``extra_base + 1000 + i``, remote ``extra_base + i``). The
+    two ranges are :data:`OFFBOARD_EXTRA_LOCAL_SHIFT` apart, more than the largest team with
+    ground links: no vehicle's remote port is another's local one (with PX4's 40 apart, vehicle
+    i + 40 sent its offboard stream into vehicle i's link).
     """
     if instance < OFFBOARD_PX4_COUNT:
         return OFFBOARD_LOCAL_BASE + instance + offset, OFFBOARD_REMOTE_BASE + instance + offset
-    return extra_base + 40 + instance + offset, extra_base + instance + offset
+    return extra_base + OFFBOARD_EXTRA_LOCAL_SHIFT + instance + offset, extra_base + instance + offset
 
 
 def traffic_port(offset: int = 0) -> int:

@@ -76,6 +76,8 @@ _CLOSE_DRAIN = 1.0  # s wall: at exit, wait this long at most for autopilots to 
 #: one closes or has stayed silent for _SILENT_AFTER wall seconds since it connected.
 _MAX_HELD = 4
 _SILENT_AFTER = 1.0  # s wall
+#: late real-time steps the summary lists (index, lateness); the count covers every one
+LATE_STEPS_KEPT = 20
 
 
 class GatewayError(RuntimeError):
@@ -228,6 +230,8 @@ class _Server:
         #: real time: steps taken more than one period after they were due, and the latest [s wall]
         self.late_steps = 0
         self.max_late = 0.0
+        #: the first LATE_STEPS_KEPT late steps: (step index, how late [s]), for the summary
+        self.late_at: list[tuple[int, float]] = []
         self.on_control = on_control
         self.control_fd = control_fd
         self._lines = LineBuffer()
@@ -672,6 +676,8 @@ class _Server:
                 self.max_late = late
             if late > period:
                 self.late_steps += 1
+                if len(self.late_at) < LATE_STEPS_KEPT:
+                    self.late_at.append((k, round(late, 6)))
             if self.fleet is not None:
                 for item in self.fleet.read_all(now):
                     self._serve_slow(item, now)
@@ -736,7 +742,8 @@ class _Server:
             s["counters"]["silent_dropped"] = link.silent_dropped
             out.append(s)
         return {"mode": self.config.mode, "vehicles": out, "waiting": dict(self.waiter.counters),
-                "realtime": {"late_steps": self.late_steps, "max_late_s": self.max_late}}
+                "realtime": {"late_steps": self.late_steps, "max_late_s": self.max_late,
+                             "first_late": [{"step": k, "late_s": late} for k, late in self.late_at]}}
 
     def close(self) -> None:
         self._close_clients()

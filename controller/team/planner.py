@@ -170,6 +170,7 @@ class TeamPlanner:
         tangent0 = self.path(0.0).tangent
         self._heading = Heading(math.atan2(tangent0[1], tangent0[0]))
         self._offsets = [np.asarray(o, dtype=float) for o in self.form.offsets]
+        self._spacing_cache: tuple[list, float] | None = None
         self._lags = line_lags(len(self.followers), self.form.line_spacing)
         self._cruise_line = self.form.shape == "line"
         self.tracks: dict[str, ObstacleTrack] = {}
@@ -395,7 +396,12 @@ class TeamPlanner:
         """Formation spacing [m]: single-file distance in line, largest slot distance otherwise."""
         if self._cruise_line:
             return float(self.form.line_spacing if not self._lags else self._lags[0])
-        return max((float(np.linalg.norm(o[:2])) for o in self._offsets), default=0.0)
+        # read by every ground-station link's parameter scan: computed once per set of offsets
+        cached = self._spacing_cache
+        if cached is None or cached[0] is not self._offsets:
+            value = max((float(np.linalg.norm(o[:2])) for o in self._offsets), default=0.0)
+            cached = self._spacing_cache = (self._offsets, value)
+        return cached[1]
 
     def set_formation(self, t: float, shape: str | None = None, spacing: float | None = None) -> str | None:
         """Change the cruise shape (``triangle`` | ``line``) and/or the spacing [m] at time ``t`` [s].

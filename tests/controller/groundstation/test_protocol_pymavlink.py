@@ -21,6 +21,7 @@ from quadcosim.controller.groundstation import commands, px4_modes
 from quadcosim.controller.groundstation.geodesy import DEFAULT_ORIGIN, geodetic_to_ned, ned_to_geodetic
 from quadcosim.controller.groundstation.vehicle_api import LandedState, MissionCommand
 from quadcosim.controller.groundstation.link import CAPABILITIES
+from quadcosim.core.ports import OFFBOARD_EXTRA_LOCAL_SHIFT
 
 NAN = math.nan
 
@@ -510,7 +511,7 @@ def test_port_layout_and_bind_errors(port_offset):
             GroundLink(2, KinematicVehicle(2), offset=port_offset)
     base = 20000  # a configurable base beyond the tenth vehicle
     with GroundLink(12, KinematicVehicle(12), offset=port_offset, offboard_base=base) as link:
-        assert link.local_ports == {"gcs": 18581 + port_offset, "offboard": base + 40 + 11 + port_offset}
+        assert link.local_ports == {"gcs": 18581 + port_offset, "offboard": base + OFFBOARD_EXTRA_LOCAL_SHIFT + 11 + port_offset}
     with pytest.raises(ValueError, match="sysid"):
         GroundLink(0, KinematicVehicle(1), offset=port_offset)
 
