@@ -59,6 +59,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from quadcosim.core import waiting
+from quadcosim.core.heap import freeze_start_up_heap
 
 from .config import GatewayConfig
 from .control import ControlError, LineBuffer, RealTimeControl
@@ -886,6 +887,7 @@ def serve(
             _write_json_atomic(config.ready_file, info)
         if on_ready is not None:
             on_ready(info)
+        freeze_start_up_heap()
         if config.mode == "lockstep":
             server.run_lockstep()
         else:
