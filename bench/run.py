@@ -260,8 +260,13 @@ def _rt_line(label: str, r: dict) -> str:
     late_txt = (f"; late steps {sum(x.get('late_steps', 0) for x in late)}, latest "
                 f"{1e3 * max((x.get('max_late_s', 0.0) for x in late), default=0.0):.1f} ms") if late else ""
     rtf = r["timing"].get("real_time_factor")
+    c = r["timing"].get("controller") or {}
+    steps = max(1, int(c.get("steps", 0)))
+    split = (f"\n  {'':<20} controller per step: planner {1e6 * c.get('planner', 0.0) / steps:.0f} us, hooks and answers (io) "
+             f"{1e6 * c.get('io', 0.0) / steps:.0f} us, compiled team calls {1e6 * c.get('team', 0.0) / steps:.0f} us, "
+             f"Python cascades {1e6 * c.get('cascades', 0.0) / steps:.0f} us (wall clock, whole flight)") if c else ""
     return (f"  {label:<20} {100 * r['total']:5.1f}% of one core ({parts}){late_txt}"
-            f"{'' if rtf is None else f'; x{rtf:.3f}'}  {r['load'].text()}")
+            f"{'' if rtf is None else f'; x{rtf:.3f}'}  {r['load'].text()}{split}")
 
 
 def _rotorpy(duration: float) -> float | None:
