@@ -59,7 +59,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 from quadcosim.core import waiting
-from quadcosim.core.heap import freeze_start_up_heap
 
 from .config import GatewayConfig
 from .control import ControlError, LineBuffer, RealTimeControl
@@ -887,7 +886,6 @@ def serve(
             _write_json_atomic(config.ready_file, info)
         if on_ready is not None:
             on_ready(info)
-        freeze_start_up_heap()
         if config.mode == "lockstep":
             server.run_lockstep()
         else:

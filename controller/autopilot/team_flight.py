@@ -53,7 +53,6 @@ from quadcosim.controller.laws.types import PositionReference, VehicleState
 from quadcosim.controller.team.planner import TeamPlanner
 from quadcosim.core import ports
 from quadcosim.core.geo import Home
-from quadcosim.core.heap import freeze_start_up_heap
 from quadcosim.core.link.numbering import MAX_SYSTEMS, system_id, unique_on_one_network
 
 log = logging.getLogger(__name__)
@@ -389,7 +388,6 @@ def fly_team(scenario, cfg: RunConfig, hooks: Sequence[StepHook] = (), stop: Cal
             c.connect(timeout=max(0.1, deadline - time.monotonic()))
         fleet = FleetLink(clients, cfg.frame_timeout, grace, cfg.spin_wait if lockstep else 0.0)  # real time never spins
         status.write(force=True, phase="flying", t=0.0, steps=0, duration=scenario.duration)
-        freeze_start_up_heap()
         t_wall0 = time.monotonic()
         cpu0 = time.process_time()
         if compiled_team.usable(team_step):
