@@ -96,16 +96,45 @@ def _is_free(kind: str, port: int, host: str) -> bool:
     return True
 
 
-def free_offset(n_vehicles: int, host: str = "127.0.0.1", rng: random.Random | None = None, tries: int = 200) -> int:
-    """An offset (multiple of 1000 is not required) under which all ports of the run are free now.
+#: Linux's default range of ports for outgoing connections, when the kernel's own is not readable
+DEFAULT_EPHEMERAL = (32768, 60999)
 
-    Offsets are drawn at random from [1000, 40000) so that concurrent callers rarely pick the
-    same one; the check binds each port briefly.
+
+def ephemeral_range() -> tuple[int, int]:
+    """The kernel's range of local ports for outgoing connections (Linux's
+    ``net.ipv4.ip_local_port_range``; :data:`DEFAULT_EPHEMERAL` where it cannot be read)."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range", encoding="ascii") as f:
+            lo, hi = (int(v) for v in f.read().split())
+    except (OSError, ValueError):
+        return DEFAULT_EPHEMERAL
+    return lo, hi
+
+
+def outside_ephemeral(n_vehicles: int, offset: int) -> bool:
+    """Whether every port of a run of ``n_vehicles`` under ``offset`` is outside the ephemeral range."""
+    lo, hi = ephemeral_range()
+    return all(p < lo or p > hi for _, p in run_ports(n_vehicles, offset))
+
+
+def free_offset(n_vehicles: int, host: str = "127.0.0.1", rng: random.Random | None = None, tries: int = 200) -> int:
+    """An offset under which all ports of the run are free now and none is in the kernel's
+    ephemeral range.
+
+    The range matters: the controller's HIL clients connect while their gateway starts, and
+    each refused attempt takes a new ephemeral port, which can be the very port the gateway
+    is about to listen on (it then fails with "address in use"; one 100-vehicle run in three
+    did). Offsets are drawn at random from those that put every port below the range (from
+    1000 on), so that concurrent callers rarely pick the same one; the check binds each port
+    briefly. A team too large for that draws from [1000, 40000), as before.
     """
     rng = rng or random.Random()
-    top = 65535 - max(p for _, p in run_ports(n_vehicles)) - 1
+    at_zero = [p for _, p in run_ports(n_vehicles)]
+    lo, _hi = ephemeral_range()
+    below = lo - max(at_zero)  # offsets < below keep every port under the range
+    top = below if below > 1000 + tries else min(40000, 65535 - max(at_zero) - 1)
     for _ in range(tries):
-        offset = rng.randrange(1000, min(40000, top))
+        offset = rng.randrange(1000, top)
         if all(_is_free(kind, port, host) for kind, port in run_ports(n_vehicles, offset)):
             return offset
     raise RuntimeError(f"no free port offset found for {n_vehicles} vehicles after {tries} tries")
