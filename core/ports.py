@@ -27,8 +27,9 @@ GCS_LOCAL_BASE = 18570
 OFFBOARD_LOCAL_BASE = 14580
 OFFBOARD_REMOTE_BASE = 14540
 OFFBOARD_PX4_COUNT = 10
-#: local minus remote port of an offboard link beyond the first ten vehicles (> 254 vehicles)
-OFFBOARD_EXTRA_LOCAL_SHIFT = 1000
+#: local minus remote port of an offboard link beyond the first ten vehicles: the remote ports
+#: of a team of 254 end before the local ones begin, and the two ranges stay one compact block
+OFFBOARD_EXTRA_LOCAL_SHIFT = 250
 TRAFFIC_BASE = 14560
 
 
@@ -51,7 +52,7 @@ def offboard_ports(instance: int, offset: int = 0, extra_base: int = 24540) -> t
     """(local, remote) UDP ports of the offboard API link of vehicle ``instance``.
 
     The first ten vehicles follow PX4 (local 14580 + i, remote 14540 + i); beyond ten both
-    come from ``extra_base`` (local ``extra_base + 1000 + i``, remote ``extra_base + i``). The
+    come from ``extra_base`` (local ``extra_base + 250 + i``, remote ``extra_base + i``). The
     two ranges are :data:`OFFBOARD_EXTRA_LOCAL_SHIFT` apart, more than the largest team with
     ground links: no vehicle's remote port is another's local one (with PX4's 40 apart, vehicle
     i + 40 sent its offboard stream into vehicle i's link).
@@ -121,12 +122,13 @@ def free_offset(n_vehicles: int, host: str = "127.0.0.1", rng: random.Random | N
     """An offset under which all ports of the run are free now and none is in the kernel's
     ephemeral range.
 
-    The range matters: the controller's HIL clients connect while their gateway starts, and
-    each refused attempt takes a new ephemeral port, which can be the very port the gateway
-    is about to listen on (it then fails with "address in use"; one 100-vehicle run in three
-    did). Offsets are drawn at random from those that put every port below the range (from
-    1000 on), so that concurrent callers rarely pick the same one; the check binds each port
-    briefly. A team too large for that draws from [1000, 40000), as before.
+    The range matters: every outgoing connection on the host takes its local port from it, and
+    one that took a port of the run between this check and its bind would fail the run with
+    "address in use" (the run's own HIL clients once did, with 100 vehicles, before the gateway
+    bound all its ports before listening on any). Offsets are drawn at random from those that
+    put every port below the range (from 1000 on), so that concurrent callers rarely pick the
+    same one; the check binds each port briefly. A team too large for that draws from
+    [1000, 40000), as before.
     """
     rng = rng or random.Random()
     at_zero = [p for _, p in run_ports(n_vehicles)]

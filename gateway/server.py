@@ -187,7 +187,8 @@ def end_step(end_time: float | None, dt: float, dt_usec: int) -> int | None:
     return k
 
 
-def _listen(host: str, port: int) -> socket.socket:
+def _bind(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to ``host:port``, not yet listening (see :func:`_listen_on`)."""
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -196,9 +197,15 @@ def _listen(host: str, port: int) -> socket.socket:
         s.close()
         hint = " (another gateway or run is using it; choose another --port-offset)" if exc.errno == errno.EADDRINUSE else ""
         raise GatewayError(f"cannot listen on {host}:{port}: {exc.strerror}{hint}") from exc
+    return s
+
+
+def _listen_on(s: socket.socket) -> None:
+    """Start listening on a socket :func:`_bind` bound. Every vehicle's port is bound before any
+    listens: an autopilot connecting to the first vehicle takes an ephemeral local port, which
+    could otherwise be a later vehicle's port, not yet bound."""
     s.listen(64)  # a burst of stray connections is accepted (and refused) instead of filling the backlog
     s.setblocking(False)
-    return s
 
 
 def _write_json_atomic(path: Path, data: dict) -> None:
@@ -246,7 +253,7 @@ class _Server:
                 sim = make_vehicle_sim(v, config, fmu_path)
                 sims.append(sim)
                 try:
-                    listener = _listen(config.bind, v.port(config.port_offset))
+                    listener = _bind(config.bind, v.port(config.port_offset))
                 except BaseException:
                     sim.close()
                     raise
@@ -254,6 +261,8 @@ class _Server:
                 link = kind(sim, listener, config.end_time, len(self.links))
                 self.links.append(link)
                 self._register(listener, "listen", link, select.POLLIN)
+            for link in self.links:
+                _listen_on(link.listener)
             self.fleet = make_fleet(sims)
         except BaseException:
             self.close()

@@ -177,10 +177,6 @@ def resolve_offset(port_offset: int | str | None, scenario: Scenario) -> int:
         if port_offset < 0:
             raise ValueError(f"--port-offset must be >= 0 or 'auto', got {port_offset}")
         ports.check_offset(len(scenario.vehicles), port_offset)
-        if not ports.outside_ephemeral(len(scenario.vehicles), port_offset):
-            log.warning("port offset %d puts some of the run's ports in the kernel's range for outgoing connections "
-                        "(%d-%d): one may be taken before its process listens; 'auto' chooses an offset below it",
-                        port_offset, *ports.ephemeral_range())  # fmt: skip
         return port_offset
     if port_offset in (None, "auto"):
         return ports.free_offset(len(scenario.vehicles))  # the traffic port included

@@ -24,7 +24,9 @@ def own_lock_dir(tmp_path, monkeypatch):
 
 def test_slots_never_share_a_port_whatever_the_team_sizes():
     slots = portslots.SLOTS
-    assert len(slots) >= 30
+    # 24 slots, each holding a 254-vehicle run's ports (their 490 offboard ports no longer
+    # overlap, see core/ports.py), far more concurrent runs than a host's cores fly
+    assert len(slots) >= 20
     sets = [{p for _, p in ports.run_ports(MAX_VEHICLES, off)} for off in slots]
     seen: set[int] = set()
     for s in sets:
@@ -33,8 +35,8 @@ def test_slots_never_share_a_port_whatever_the_team_sizes():
     assert max(seen) <= 65535
     # a smaller team's ports are a subset of its slot's
     assert {p for _, p in ports.run_ports(3, slots[5])} <= sets[5]
-    # the first slots stay below Linux's ephemeral port range
-    assert max(max(s) for s in sets[:14]) < 32768
+    # the first slots stay below Linux's ephemeral port range (11 of them for 254-vehicle teams)
+    assert max(max(s) for s in sets[:10]) < 32768
 
 
 def test_two_holders_get_two_slots_and_a_released_slot_is_reused():
