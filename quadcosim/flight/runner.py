@@ -467,12 +467,21 @@ _FIGURE_MODULES = ("quadcosim.results.figures", "quadcosim.results.animation")
 
 
 def _preload_results(figures: bool) -> None:
-    """Import the results' modules on a low-priority thread while the run flies
-    (:func:`quadcosim.results.preload.import_meanwhile`): the runner only watches then, so the
-    half second of imports leaves the end of the run without slowing the flight."""
-    from quadcosim.results.preload import import_meanwhile
+    """Import the results' modules on a background thread while the run flies: the runner only
+    watches then, and in lockstep the flying processes leave a core idle while they wait for
+    each other, so the half second of imports leaves the end of the run."""
+    import importlib
 
-    import_meanwhile(_RESULT_MODULES + (_FIGURE_MODULES if figures else ()), "preload-results")
+    names = _RESULT_MODULES + (_FIGURE_MODULES if figures else ())
+
+    def load() -> None:
+        for name in names:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001 - the results step imports it again and reports
+                return
+
+    threading.Thread(target=load, name="preload-results", daemon=True).start()
 
 
 def _on_term(signum, frame):  # noqa: ARG001

@@ -133,17 +133,11 @@ def main(argv: list[str] | None = None) -> int:
     args = list(argv if argv is not None else sys.argv[1:])
     folder, out_dir = args[:2]
     shared = "--shared" in args
-    if "--wait" in args:
-        from quadcosim.results.preload import import_meanwhile
-
-        # imported while the run flies, yielding the CPU to it; drawn at the process's priority
-        imports = import_meanwhile(("quadcosim.results.load", "quadcosim.results.animation", "quadcosim.results.figures",
-                                    "quadcosim.results.view"), "preload-draw")  # fmt: skip
-        if sys.stdin.readline() != "go\n":
-            return 0  # the parent went away or gave up: nothing to draw
-        imports.join()
+    from quadcosim.results import animation, figures  # noqa: F401 - imported before the wait
     from quadcosim.results.load import load_run
 
+    if "--wait" in args and sys.stdin.readline() != "go\n":
+        return 0  # the parent went away or gave up: nothing to draw
     drawn, gif = draw(load_run(folder), out_dir, shared=shared)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(json.dumps({"figures": [asdict(f) for f in drawn], "animation": gif, "peak_rss_mb": round(rss, 1)}))

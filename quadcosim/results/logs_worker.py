@@ -105,15 +105,14 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m quadcosim.results.logs_worker RUN_FOLDER [--wait]``; see the module docstring."""
     args = list(argv if argv is not None else sys.argv[1:])
     folder = args[0]
-    from quadcosim.results.preload import import_meanwhile
+    # imported before the wait: the flight pays for them, not the end of the run
+    import pyarrow.parquet  # noqa: F401
 
-    # imported while the run flies, yielding the CPU to it: the end of the run does not pay for them
-    imports = import_meanwhile(("pyarrow.parquet", "quadcosim.results.gcs_tlog", "quadcosim.results.load",
-                                "quadcosim.results.memory", "quadcosim.results.ulog"), "preload-logs")  # fmt: skip
+    from quadcosim.results import gcs_tlog, load, memory, ulog  # noqa: F401
+
     line = sys.stdin.readline()
     if not line.strip():
         return 0  # the parent went away or gave up: nothing to write
-    imports.join()
     job = json.loads(line)
     written = write(folder, [int(s) for s in job.get("tlogs", [])], [int(s) for s in job.get("ulogs", [])])
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -101,14 +101,14 @@ class Fleet:
         self.log = open(tmp / "run.log", "w+", encoding="utf-8")  # noqa: SIM115
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "quadcosim.cli", "run", str(scenario), "--ground-links", "--no-progress",
-             "--port-offset", str(self.offset), "--out", str(self.out), *extra],
+             "--no-figures", "--port-offset", str(self.offset), "--out", str(self.out), *extra],
             stdout=self.log, stderr=subprocess.STDOUT)  # fmt: skip
 
     def stop(self) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
         try:
-            return self.proc.wait(60)
+            return self.proc.wait(180)  # the results of a long flight are written after the signal
         finally:
             self.log.close()
 
@@ -305,7 +305,7 @@ def test_ground_stations_fly_the_fleet(tmp_path, sdk):
 
 def test_signing_required(tmp_path):
     passphrase = "fleet passphrase"
-    fleet = Fleet(tmp_path, 900.0, "--signing-key", passphrase, "--require-signing")
+    fleet = Fleet(tmp_path, 3600.0, "--signing-key", passphrase, "--require-signing")
     conn = None
     try:
         conn = pymav(14540 + fleet.offset)
@@ -319,7 +319,10 @@ def test_signing_required(tmp_path):
         wait_msg(conn, "STATUSTEXT", 5.0, lambda m: "signing" in m.text, sysid=1)
         conn.setup_signing(hashlib.sha256(passphrase.encode()).digest(), sign_outgoing=True)
         assert command(conn, 1, mavlink.MAV_CMD_NAV_LAND).result == mavlink.MAV_RESULT_ACCEPTED
-        wait_msg(conn, "EXTENDED_SYS_STATE", 30.0, lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_LANDING, sysid=1)
+        # landing, or down already: at tens of times real time the landing may last less than
+        # the stream's interval of wall clock
+        wait_msg(conn, "EXTENDED_SYS_STATE", 30.0, lambda m: m.landed_state in (mavlink.MAV_LANDED_STATE_LANDING,
+                                                                                mavlink.MAV_LANDED_STATE_ON_GROUND), sysid=1)
         wrong = pymav(14541 + fleet.offset)
         try:
             # signs with another key; reads the vehicle's messages without checking them

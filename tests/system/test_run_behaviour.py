@@ -89,9 +89,27 @@ def _wait_flying(out: Path, t_min: float, proc: subprocess.Popen, timeout: float
     raise AssertionError("the run did not start flying")
 
 
+#: flight length [s] of the runs these tests stop: far longer than any test takes at any speed
+LONG_FLIGHT = 3600.0
+
+
+def _long_scenario1(tmp_path: Path, scenarios_dir: Path) -> Path:
+    """Scenario 1 flying :data:`LONG_FLIGHT` s: its 60 s fly in about a second of wall clock,
+    which a loaded machine's test could miss before it kills or interrupts the run."""
+    import tomllib
+
+    import tomli_w
+
+    data = tomllib.loads((scenarios_dir / "paper_scenario1.toml").read_text(encoding="utf-8"))
+    data["duration"] = LONG_FLIGHT
+    path = tmp_path / "paper_scenario1_long.toml"
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    return path
+
+
 def test_killed_gateway_ends_the_run_with_partial_results(tmp_path, port_offset, flight, scenarios_dir):
     out = tmp_path / "results"
-    proc = _start_cli(scenarios_dir / "paper_scenario1.toml", out, port_offset)
+    proc = _start_cli(_long_scenario1(tmp_path, scenarios_dir), out, port_offset)
     folder = _wait_flying(out, 2.0, proc)
     ready = json.loads((folder / ".run" / "gateway0.ready.json").read_text(encoding="utf-8"))
     os.kill(ready["pid"], signal.SIGKILL)
@@ -103,7 +121,7 @@ def test_killed_gateway_ends_the_run_with_partial_results(tmp_path, port_offset,
     for v in run.vehicles:
         # what was flown up to the kill is there (the plant rows are spooled in blocks, at
         # least every FLUSH_PERIOD, so the last fraction of a second may be missing)
-        assert 1.0 < v.t[-1] < 60.0
+        assert 1.0 < v.t[-1] < LONG_FLIGHT
     assert (folder / "metrics.json").exists() and (folder / "report.md").exists()
     assert (folder / ".run" / "gateway0.log").exists()  # kept for diagnosis
     # the run says it is partial wherever its results are read
@@ -114,7 +132,7 @@ def test_killed_gateway_ends_the_run_with_partial_results(tmp_path, port_offset,
 
 def test_interrupt_stops_every_process_and_keeps_the_flight(tmp_path, port_offset, flight, scenarios_dir):
     out = tmp_path / "results"
-    proc = _start_cli(scenarios_dir / "paper_scenario1.toml", out, port_offset)
+    proc = _start_cli(_long_scenario1(tmp_path, scenarios_dir), out, port_offset)
     folder = _wait_flying(out, 2.0, proc)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
@@ -122,7 +140,7 @@ def test_interrupt_stops_every_process_and_keeps_the_flight(tmp_path, port_offse
     assert "interrupted, partial: t = " in stdout.strip().splitlines()[-2 if "report.md" in stdout else -1]
     run = load_run(folder)
     t_end = [v.t[-1] for v in run.vehicles]
-    assert all(2.0 <= t < 60.0 for t in t_end)
+    assert all(2.0 <= t < LONG_FLIGHT for t in t_end)
     assert (folder / "timing.json").exists()
     assert json.loads((folder / "metrics.json").read_text(encoding="utf-8"))["status"] == "interrupted"
     assert "**Partial run** (status `interrupted`)" in (folder / "report.md").read_text(encoding="utf-8")
