@@ -254,13 +254,13 @@ static int add_row(vehicle_t *v, const double row[ROW_WIDTH])
     return 0;
 }
 
-static PyObject *floats11(const double *o)
+static PyObject *floats_of(const double *x, int n)
 {
-    PyObject *t = PyTuple_New(11);
+    PyObject *t = PyTuple_New(n);
     if (t == NULL)
         return NULL;
-    for (int k = 0; k < 11; k++) {
-        PyObject *f = PyFloat_FromDouble(o[k]);
+    for (int k = 0; k < n; k++) {
+        PyObject *f = PyFloat_FromDouble(x[k]);
         if (f == NULL) {
             Py_DECREF(t);
             return NULL;
@@ -320,7 +320,7 @@ static int answer(TeamObject *self, Py_ssize_t i, PyObject *odd)
     if (ok)
         n = qc_encode_actuator(v->enc, (uint64_t)t, u, self->lockstep ? 1 : 0, (uint8_t)(MODE_HIL | (armed ? MODE_ARMED : 0)), frame);
     if (!ok || n < 0)
-        return hand_back(odd, i, K_CONTROLS, floats11(out)); /* the checked path clips, refuses, counts */
+        return hand_back(odd, i, K_CONTROLS, floats_of(out, 11)); /* the checked path clips, refuses, counts */
     if (t >= v->hb_next) {
         int h = qc_encode_heartbeat(v->enc, (uint32_t)self->hb[0], (uint8_t)self->hb[1], (uint8_t)self->hb[2],
                                     (uint8_t)(armed ? self->hb[3] : self->hb[4]), (uint8_t)self->hb[5], (uint8_t)self->hb[6],
@@ -353,7 +353,7 @@ static int answer(TeamObject *self, Py_ssize_t i, PyObject *odd)
             if (sent < 0)
                 sent = 0; /* full buffer or a broken link: the reference's _send waits or names it */
             rest = PyBytes_FromStringAndSize((const char *)frame + sent, n - sent);
-            vals = floats11(out);
+            vals = floats_of(out, 11);
             if (rest == NULL || vals == NULL) {
                 Py_XDECREF(rest);
                 Py_XDECREF(vals);
@@ -602,17 +602,9 @@ static PyObject *Team_export(TeamObject *self, PyObject *arg)
         return NULL;
     v = &self->v[i];
     if (v->have_values) {
-        values = PyTuple_New(13);
+        values = floats_of(v->values, 13);
         if (values == NULL)
             return NULL;
-        for (int k = 0; k < 13; k++) {
-            PyObject *f = PyFloat_FromDouble(v->values[k]);
-            if (f == NULL) {
-                Py_DECREF(values);
-                return NULL;
-            }
-            PyTuple_SET_ITEM(values, k, f);
-        }
     } else {
         values = Py_None;
         Py_INCREF(values);
@@ -820,26 +812,6 @@ static PyObject *Team_answer_fresh(TeamObject *self, PyObject *unused)
     return odd;
 }
 
-/* fresh_indices() -> [i]: the vehicles whose set waits for its answer */
-static PyObject *Team_fresh_indices(TeamObject *self, PyObject *unused)
-{
-    PyObject *out = PyList_New(0);
-    (void)unused;
-    if (out == NULL)
-        return NULL;
-    for (Py_ssize_t i = 0; i < self->n; i++)
-        if (is_fresh(&self->v[i])) {
-            PyObject *k = PyLong_FromSsize_t(i);
-            if (k == NULL || PyList_Append(out, k) < 0) {
-                Py_XDECREF(k);
-                Py_DECREF(out);
-                return NULL;
-            }
-            Py_DECREF(k);
-        }
-    return out;
-}
-
 /* counts() -> (fresh, with_values, latest_fresh_usec): how many sets wait, how many vehicles have
  * a state at all, the latest time among the waiting sets (-1 without) */
 static PyObject *Team_counts(TeamObject *self, PyObject *unused)
@@ -857,22 +829,6 @@ static PyObject *Team_counts(TeamObject *self, PyObject *unused)
         }
     }
     return Py_BuildValue("(nnL)", fresh, have, latest);
-}
-
-static PyObject *floats_of(const double *x, int n)
-{
-    PyObject *t = PyTuple_New(n);
-    if (t == NULL)
-        return NULL;
-    for (int k = 0; k < n; k++) {
-        PyObject *f = PyFloat_FromDouble(x[k]);
-        if (f == NULL) {
-            Py_DECREF(t);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(t, k, f);
-    }
-    return t;
 }
 
 /* take_answered() -> [(i, state 13 floats, cascade 11 floats)]: the vehicles answered here (or
@@ -916,23 +872,11 @@ static PyObject *Team_time_usec(TeamObject *self, PyObject *arg)
 static PyObject *Team_values(TeamObject *self, PyObject *arg)
 {
     Py_ssize_t i;
-    PyObject *t;
     if (index_of(self, arg, &i) < 0)
         return NULL;
     if (!self->v[i].have_values)
         Py_RETURN_NONE;
-    t = PyTuple_New(13);
-    if (t == NULL)
-        return NULL;
-    for (int k = 0; k < 13; k++) {
-        PyObject *f = PyFloat_FromDouble(self->v[i].values[k]);
-        if (f == NULL) {
-            Py_DECREF(t);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(t, k, f);
-    }
-    return t;
+    return floats_of(self->v[i].values, 13);
 }
 
 /* unanswered() -> indices whose set of the step is not answered (for messages) */
@@ -1006,7 +950,6 @@ static PyMethodDef Team_methods[] = {
     {"values", (PyCFunction)Team_values, METH_O, "values(i): the latest state's 13 floats, or None"},
     {"unanswered", (PyCFunction)Team_unanswered, METH_NOARGS, "indices not answered for the step"},
     {"answer_fresh", (PyCFunction)Team_answer_fresh, METH_NOARGS, "real time: answer every waiting set -> [(i, kind, what)]"},
-    {"fresh_indices", (PyCFunction)Team_fresh_indices, METH_NOARGS, "indices whose set waits for its answer"},
     {"counts", (PyCFunction)Team_counts, METH_NOARGS, "(fresh, with values, latest fresh time [us])"},
     {"take_answered", (PyCFunction)Team_take_answered, METH_NOARGS, "[(i, state, cascade floats)] answered since"},
     {NULL},

@@ -166,10 +166,7 @@ class CompiledTeam:
             self._serve(None)
             while core.answered < n:
                 self._wait()
-            self._steps += 1
-            if self._steps % ROWS_EVERY == 0:
-                self.hand_rows()
-            if t_us >= end_usec:
+            if self._end_of_step(t_us, end_usec):
                 return
 
     def fly_realtime(self, leader: int, end_usec: int, stop: Callable[[], bool] | None) -> None:
@@ -199,11 +196,16 @@ class CompiledTeam:
             for i, kind, what in odd:
                 self._python(i, kind, what)
             self._call_hooks()
-            self._steps += 1
-            if self._steps % ROWS_EVERY == 0:
-                self.hand_rows()
-            if plan_us >= end_usec:
+            if self._end_of_step(plan_us, end_usec):
                 return
+
+    def _end_of_step(self, t_us: int, end_usec: int) -> bool:
+        """Count a step answered (the rows to the spools every :data:`ROWS_EVERY`); whether it
+        was the run's last, at ``t_us`` [µs] against ``end_usec``."""
+        self._steps += 1
+        if self._steps % ROWS_EVERY == 0:
+            self.hand_rows()
+        return t_us >= end_usec
 
     def _commands_served(self) -> int:
         return sum(o.commands_served for o in self._commanders)
