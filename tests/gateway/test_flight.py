@@ -37,7 +37,11 @@ def test_hover_holds_altitude_from_a_step_in_reference(gateway, port_offset, tmp
     assert last.position[2] == pytest.approx(v["state"]["z"], abs=1e-3)
     assert ap.gps_seen == 61  # 10 Hz over 6 s, both ends
     assert ap.heartbeats_seen == 7  # 1 Hz
-    assert v["parser"]["frames"] == 1500 and v["parser"]["bad_crc"] == 0
+    # every frame the gateway parsed was an answer (or a heartbeat), none broken; a machine that
+    # stalls past resend_after makes the gateway send a set again, and its second answer is stale
+    c = v["counters"]
+    assert v["parser"]["frames"] == c["actuator_received"] + c["heartbeats_received"] and v["parser"]["bad_crc"] == 0
+    assert c["actuator_accepted"] == 1500 and c["actuator_received"] == 1500 + c["resends"]
 
 
 def test_two_lockstep_runs_give_bit_identical_telemetry_and_tlogs(gateway, port_offset, tmp_path):
