@@ -27,7 +27,8 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from quadcosim.results.layout import ANIMATION_FILE, FIGURES_DIR, WORK_DIR, ResultsError
+from quadcosim.results.helper_process import child_result, stop_child
+from quadcosim.results.layout import ANIMATION_FILE, FIGURES_DIR, WORK_DIR
 
 __all__ = ["draw", "start", "Drawing", "main"]
 
@@ -81,15 +82,7 @@ class Drawing:
         from quadcosim.results.figures import FigureInfo
 
         self.go()
-        try:
-            out, err = self._proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.communicate()
-            raise ResultsError(f"drawing the figures took more than {timeout:g} s; stopped") from None
-        if self._proc.returncode != 0:
-            raise ResultsError(f"drawing the figures failed (exit {self._proc.returncode}): {err.strip()[-2000:]}")
-        data = json.loads(out.strip().splitlines()[-1])
+        data = child_result(self._proc, timeout, "drawing the figures")
         return [FigureInfo(**f) for f in data["figures"]], data["animation"], data["peak_rss_mb"]
 
     def go(self) -> None:
@@ -101,12 +94,7 @@ class Drawing:
 
     def cancel(self) -> None:
         """Stop the child if it still runs."""
-        if self._proc.stdin is not None:
-            self._proc.stdin.close()
-            self._proc.stdin = None
-        if self._proc.poll() is None:
-            self._proc.kill()
-        self._proc.communicate()
+        stop_child(self._proc)
 
 
 def start(folder: str | Path, out_dir: str | Path | None = None, *, shared: bool = False,

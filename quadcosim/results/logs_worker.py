@@ -20,6 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from quadcosim.results.helper_process import child_result, stop_child
 from quadcosim.results.layout import ResultsError
 
 __all__ = ["LogWorker", "main", "start"]
@@ -49,25 +50,12 @@ class LogWorker:
         ResultsError
             The child failed (its error output in the message) or took longer than ``timeout``.
         """
-        try:
-            out, err = self._proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.communicate()
-            raise ResultsError(f"writing the logs took more than {timeout:g} s; stopped") from None
-        if self._proc.returncode != 0:
-            raise ResultsError(f"writing the logs failed (exit {self._proc.returncode}): {err.strip()[-2000:]}")
-        data = json.loads(out.strip().splitlines()[-1])
+        data = child_result(self._proc, timeout, "writing the logs")
         return [Path(p) for p in data["written"]], float(data["peak_rss_mb"])
 
     def cancel(self) -> None:
         """Stop the child if it still runs."""
-        if self._proc.stdin is not None:
-            self._proc.stdin.close()
-            self._proc.stdin = None
-        if self._proc.poll() is None:
-            self._proc.kill()
-        self._proc.communicate()
+        stop_child(self._proc)
 
 
 def start(folder: str | Path) -> LogWorker:
